@@ -136,3 +136,23 @@ def test_inria_folder_with_gt_as_detections(shared: Path) -> None:
     c = evaluate(frames, "reasonable")
     assert c.lamr == pytest.approx(1e-10)
     assert c.recall_at[0.1] == 1.0
+
+
+def test_perfect_rerank_puts_every_hit_first_and_skips_ignored_people() -> None:
+    from pdnav_core.eval import perfect_rerank
+
+    person = np.array([[10.0, 10.0, 50.0, 120.0]])
+    child = np.array([[200.0, 10.0, 30.0, 60.0]])  # under 100 px: ignore in the near setting
+    frames = [
+        # frame 1: a high-scoring false positive, the person found at a low score
+        Frame(gt=person, dt=np.array([[300.0, 10.0, 50.0, 120.0], [12.0, 12.0, 50.0, 120.0]]), scores=[90.0, 5.0]),
+        # frame 2: the person missed entirely, a box on the child (not counted), a high-scoring miss elsewhere
+        Frame(gt=np.vstack([person, child]), dt=np.array([[200.0, 10.0, 30.0, 60.0], [400.0, 10.0, 50.0, 120.0]]),
+              scores=[3.0, 80.0]),
+    ]
+    before = evaluate(frames, "near")
+    out = perfect_rerank(frames, "near")
+    assert out[0].scores[1] > max(out[0].scores[0], *out[1].scores)  # the only counted hit outranks everything
+    assert out[1].scores.tolist() == [3.0, 80.0] and out[0].scores[0] == 90.0
+    after = evaluate(out, "near")
+    assert after.lamr < before.lamr and after.recall_at[0.1] == 0.5

@@ -67,3 +67,25 @@ def test_bad_images_raise() -> None:
         crop_windows(np.zeros((10, 10, 3), np.float32), np.array([[0, 0, 5, 5]]))
     with pytest.raises(InputError, match=r"\(n, >=4\)"):
         proposal_windows(np.zeros(4))
+
+
+@pytest.mark.parametrize("height", [100, 200, 300, 400])
+def test_large_windows_match_area_resampling(height: int) -> None:
+    # The halving pyramid + bilinear read stays within a few grey levels of one INTER_AREA resize.
+    rng = np.random.default_rng(2)
+    img = cv2.GaussianBlur(rng.integers(0, 256, (480, 640, 3), dtype=np.uint8), (0, 0), 2.0)
+    out = crop_windows(img, np.array([[100.0, 30.0, height / 2, float(height)]]), 64)[0].astype(float)
+    ref = cv2.resize(img[30:30 + height, 100:100 + height // 2], (64, 64), interpolation=cv2.INTER_AREA)
+    assert np.abs(out - ref).mean() < 2.0
+
+
+@pytest.mark.parametrize("axis", [0, 1])
+def test_shrinking_does_not_alias(axis: int) -> None:
+    # One-pixel stripes shrunk ~5x must come out flat grey (a plain bilinear resize returns stripes).
+    img = np.zeros((480, 640, 3), np.uint8)
+    if axis == 0:
+        img[::2] = 255
+    else:
+        img[:, ::2] = 255
+    out = crop_windows(img, np.array([[10.0, 10.0, 150.0, 300.0]]), 64)[0]
+    assert out.std() < 1.0 and abs(float(out.mean()) - 127.5) < 1.0

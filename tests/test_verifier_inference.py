@@ -131,6 +131,30 @@ def test_fit_fusion_recovers_known_weights() -> None:
         fit_fusion(acf, logit, acf < 40)  # higher ACF score = less likely: no valid rule
 
 
+def test_fit_fusion_drops_a_cnn_that_does_not_help_on_separable_data() -> None:
+    # 40 proposals separable by the ACF score, CNN logit pure noise: a maximum-likelihood fit would diverge.
+    rng = np.random.default_rng(3)
+    acf = np.r_[rng.uniform(50, 90, 20), rng.uniform(-1, 30, 20)]
+    y = np.r_[np.ones(20, bool), np.zeros(20, bool)]
+    rule = fit_fusion(acf, rng.normal(0, 4, 40), y)
+    assert rule.cnn_weight == 0.0 and rule.b == 0.0
+    assert rule.loo_logloss is not None and rule.loo_logloss[0] <= rule.loo_logloss[1]
+    assert 0 < rule.a < 1.0  # the prior keeps the separable fit finite
+    assert FusionRule.from_dict(json.loads(json.dumps(rule.to_dict()))) == rule
+
+
+def test_veto_rule_only_lowers_scores_the_cnn_rejects() -> None:
+    rng = np.random.default_rng(4)
+    n = 3000
+    acf = rng.uniform(-1, 120, n)
+    logit = rng.normal(0, 4, n)
+    y = rng.random(n) < 1 / (1 + np.exp(-(0.05 * acf + 1.0 * np.minimum(logit, 0) - 2.0)))
+    rule = fit_fusion(acf, logit, y, veto=True)
+    assert rule.veto and rule.cnn_weight == pytest.approx(20.0, rel=0.2)
+    fused = rule.score(acf, logit)
+    assert np.all(fused[logit >= 0] == acf[logit >= 0]) and np.all(fused[logit < 0] < acf[logit < 0])
+
+
 def test_load_verifier_from_file_and_bad_rule(tmp_path: Path) -> None:
     net = VerifierNet(NetConfig(num_blocks=2)).eval()
     path = tmp_path / "v.pt"

@@ -2,7 +2,7 @@
 
 Subcommands are contributed by the modules of ``pdnav_core.cli``: each defines
 ``register(groups)``, where ``groups`` maps ``"top"`` to the top-level subparsers and ``"train"``,
-``"eval"``, ``"bench"``, ``"serve"`` to the subparsers of those command groups. A handler is set with
+``"eval"``, ``"bench"``, ``"export"``, ``"serve"`` to the subparsers of those command groups. A handler is set with
 ``parser.set_defaults(func=handler)``; it receives the parsed arguments and returns an exit code.
 Handlers import heavy libraries (torch, zenoh) inside themselves, so ``pdnav --help`` stays fast.
 """
@@ -23,6 +23,7 @@ GROUPS = {
     "train": "train a model (acf, verifier)",
     "eval": "evaluate detections or tracks against ground truth",
     "bench": "benchmarks that print timings, ending with one JSON line",
+    "export": "convert trained weights for fast inference (verifier: int8 ONNX)",
     "serve": "run one pipeline service as a process on Zenoh",
 }
 

@@ -29,7 +29,7 @@ def register(groups: dict) -> None:
     p.add_argument("--camera", help="camera id in --calib (default: the only one)")
     p.add_argument("--association", choices=("nn", "nnjpda"), default="nn", help="data association (default nn)")
     p.add_argument("--min-score", type=float, default=None,
-                   help="ignore detections scoring below this (default: the preset's ACF threshold, 35)")
+                   help="ignore detections scoring below this (default: the preset's ACF threshold, 30)")
     p.add_argument("--fps", type=float, default=None, help="frame rate (default: seqinfo.ini frameRate, else 25)")
     p.add_argument("--coast", type=int, default=None,
                    help="also report a confirmed track for up to this many frames without a detection "

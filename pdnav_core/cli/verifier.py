@@ -17,6 +17,8 @@ log = logging.getLogger("pdnav.verifier")
 DEFAULT_CACHE = Path("~/.cache/pdnav/verifier").expanduser()
 #: Per backbone: (lite0 blocks kept, backbone stages frozen). See README "CNN verifier" for the measurements.
 BACKBONE_DEFAULTS = {"lite0": (8, 6), "vgg16": (16, 5)}
+#: Training crops that calibrate the int8 export (seeded random sample of the training split).
+CALIBRATION_CROPS = 1000
 
 
 def register(groups: dict[str, argparse._SubParsersAction]) -> None:
@@ -52,6 +54,9 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
     p.add_argument("--fusion-seq", default=None,
                    help="MOT sequence to fit the fused-mode rule on (default: shared mot15/ETH-Bahnhof-first11)")
     p.add_argument("--no-fusion", action="store_true", help="do not fit the fused-mode rule")
+    p.add_argument("--fusion-form", choices=("veto", "two-sided"), default="veto",
+                   help="veto: the CNN can only lower ACF scores; two-sided: it can also raise them "
+                        "(default: veto, see README)")
     p.add_argument("--default-mode", choices=("paper", "fused"), default="fused",
                    help="decision mode stored as the weights' default (default: fused, measured better on TUD; see README)")
     p.add_argument("--refit-fusion", default=None, metavar="WEIGHTS",
@@ -67,7 +72,18 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
                    help="cached training-set folder (default: the one the model was trained on, under --cache)")
     e.add_argument("--cache", default=str(DEFAULT_CACHE), help=f"training-set cache (default: {DEFAULT_CACHE})")
     e.add_argument("--threads", type=int, default=2, help="torch threads (default: 2)")
+    e.add_argument("--backend", choices=("torch", "int8"), default="torch",
+                   help="torch: the .pt network; int8: its .int8.onnx export (default: torch)")
     e.set_defaults(func=cmd_eval)
+
+    x = groups["export"].add_parser("verifier", help="write the int8 ONNX export next to verifier weights")
+    x.add_argument("--model", default="default", help="default | PATH.pt (default: default)")
+    x.add_argument("--trainset", default=None,
+                   help="cached training set whose crops calibrate the quantisation (default: the model's own)")
+    x.add_argument("--cache", default=str(DEFAULT_CACHE), help=f"training-set cache (default: {DEFAULT_CACHE})")
+    x.add_argument("--calibration", type=int, default=CALIBRATION_CROPS,
+                   help=f"training crops used for calibration (default: {CALIBRATION_CROPS})")
+    x.set_defaults(func=cmd_export)
 
     b = groups["bench"].add_parser("verifier", help="ms per frame at 1, 5, 20, 50 proposals; ends with a JSON line")
     b.add_argument("--model", default="default", help="default | PATH.pt (default: default)")
@@ -76,6 +92,8 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
     b.add_argument("--repeats", type=int, default=30, help="timed frames per count (default: 30)")
     b.add_argument("--threads", type=int, default=2, help="torch threads (default: 2)")
     b.add_argument("--no-compile", action="store_true", help="eager PyTorch instead of the frozen TorchScript graph")
+    b.add_argument("--backend", choices=("auto", "int8", "torch"), default="auto",
+                   help="auto: int8 ONNX when exported, else torch (default: auto)")
     b.set_defaults(func=cmd_bench)
 
 
@@ -129,14 +147,15 @@ def cmd_train(args: argparse.Namespace) -> int:
     meta.update(train_config=asdict(cfg), history=history, best_epoch=best["epoch"],
                 val_accuracy=best["accuracy"], val_auc=best["auc"], train_s=round(t_train, 1),
                 trainset_s=round(t_data, 1), torch=str(torch.__version__), machine=platform.processor() or platform.machine())
-    if not args.no_fusion:
-        meta["fusion"] = _fit_fusion(args, net, data.manifest, neg_dir)
-    meta["default_mode"] = args.default_mode if meta.get("fusion") else "paper"
     save = Path(args.save) if args.save else out / "verifier.pt"
+    onnx_file = _export(net, data, save, CALIBRATION_CROPS, args.seed)
+    if not args.no_fusion:
+        meta["fusion"] = _fit_fusion(args, net, onnx_file, data.manifest, neg_dir)
+    meta["default_mode"] = args.default_mode if meta.get("fusion") else "paper"
     save_checkpoint(save, net, meta)
     record = dict(meta)
-    record.update(weights=str(save), total_s=round(time.perf_counter() - t_start, 1), manifest=data.manifest)
-    save.with_suffix(".log.json").write_text(json.dumps(record, indent=2, default=str))
+    record.update(weights=str(save), int8=str(onnx_file), total_s=round(time.perf_counter() - t_start, 1), manifest=data.manifest)
+    _log_path(save).write_text(json.dumps(record, indent=2, default=str))
     final = evaluate(_val_logits(net, data), data.split(val=True)[1])
     print(f"verifier {args.backbone}: best epoch {best['epoch']}, val accuracy {final['accuracy']:.4f}, "
           f"AUC {final['auc']:.4f}, training {t_train:.0f} s; weights {save}")
@@ -145,19 +164,23 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _fit_fusion(args: argparse.Namespace, net: Any, manifest: dict[str, Any], neg_dir: Path) -> dict[str, Any]:
+def _fit_fusion(args: argparse.Namespace, net: Any, int8_file: Path, manifest: dict[str, Any],
+                neg_dir: Path) -> dict[str, Any]:
     """Fit the fused-mode rule with the full ACF model (the one ``pdnav detect`` uses) on the fitting sequence
-    and the validation split's person-free images."""
+    and the validation split's person-free images, on the logits of the int8 export that inference runs."""
     from pdnav_core.verifier.calibrate import fit_fusion_on_sequence
     from pdnav_core.verifier.dataset import early_acf_detector
+    from pdnav_core.verifier.runtime import OnnxRunner
     from pdnav_core.verifier.verifier import Verifier
 
     seq = Path(args.fusion_seq) if args.fusion_seq else _shared("datasets", "mot15", "ETH-Bahnhof-first11")
     full_acf = early_acf_detector(args.acf_model, 0)[0]
     images = [neg_dir / name for name in manifest.get("val_negative_images", [])]
-    rule = fit_fusion_on_sequence(full_acf, Verifier(net, {}, compile=False).logits, seq, images)
-    log.info("fusion rule (fitted on %s, %d pos / %d neg): fused = acf + %.3f * logit", rule.source, rule.n_pos,
-             rule.n_neg, rule.cnn_weight)
+    verifier = Verifier(net, {}, runner=OnnxRunner(int8_file, threads=args.threads))
+    rule = fit_fusion_on_sequence(full_acf, verifier.logits, seq, images, veto=args.fusion_form == "veto")
+    log.info("fusion rule (fitted on %s, %d pos / %d neg, leave-one-out log-loss ACF %.4f / ACF+CNN %.4f): "
+             "fused = acf + %.3f * %s", rule.source, rule.n_pos, rule.n_neg, *(rule.loo_logloss or (0, 0)),
+             rule.cnn_weight, "min(logit, 0)" if rule.veto else "logit")
     return rule.to_dict()
 
 
@@ -167,14 +190,60 @@ def _refit_fusion(args: argparse.Namespace) -> int:
 
     src = Path(args.refit_fusion)
     net, meta = load_checkpoint(src)
-    manifest = load_cached(Path(args.cache).expanduser() / meta["trainset_key"]).manifest
+    data = load_cached(Path(args.cache).expanduser() / meta["trainset_key"])
     neg_dir = Path(args.neg_dir) if args.neg_dir else _shared("datasets", "negatives")
-    meta["fusion"] = _fit_fusion(args, net, manifest, neg_dir)
+    save = Path(args.save) if args.save else src
+    onnx_file = _export(net, data, save, CALIBRATION_CROPS, args.seed)  # (re)made: the fit uses its logits
+    meta["fusion"] = _fit_fusion(args, net, onnx_file, data.manifest, neg_dir)
     meta["fusion_acf_model"] = str(args.acf_model)
     meta["default_mode"] = args.default_mode
-    save = Path(args.save) if args.save else src
     save_checkpoint(save, net, meta)
+    src_log = _log_path(src)
+    record = json.loads(src_log.read_text()) if src_log.is_file() else {}
+    record.update(fusion=meta["fusion"], fusion_acf_model=meta["fusion_acf_model"], default_mode=args.default_mode,
+                  weights=str(save), int8=str(onnx_file), refit_command=" ".join(["pdnav"] + sys.argv[1:]))
+    _log_path(save).write_text(json.dumps(record, indent=2, default=str))
     print(json.dumps({"weights": str(save), "fusion": meta["fusion"]}))
+    return 0
+
+
+def _log_path(weights: Path) -> Path:
+    """The training record next to weights: ``v.pt`` -> ``v_train.log.json``."""
+    return weights.with_name(weights.stem + "_train.log.json")
+
+
+def _export(net: Any, data: Any, weights: Path, n: int, seed: int = 0) -> Path:
+    """The int8 export of ``net`` next to ``weights``, calibrated on ``n`` random training-split crops."""
+    import numpy as np
+
+    from pdnav_core.verifier.runtime import export_int8, int8_path
+
+    x_tr, _ = data.split(val=False)
+    pick = np.sort(np.random.default_rng(seed).choice(len(x_tr), min(n, len(x_tr)), replace=False))
+    out = export_int8(net, x_tr[pick], int8_path(weights))
+    log.info("int8 export %s (calibrated on %d training crops)", out, len(pick))
+    return out
+
+
+def _model_trainset(args: argparse.Namespace, meta: dict[str, Any]) -> Any:
+    from pdnav_core.errors import InputError
+    from pdnav_core.verifier.dataset import load_cached
+
+    if args.trainset:
+        return load_cached(Path(args.trainset))
+    if meta.get("trainset_key"):
+        return load_cached(Path(args.cache).expanduser() / meta["trainset_key"])
+    raise InputError("the model names no training set; pass --trainset FOLDER")
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from pdnav_core.verifier.network import load_checkpoint
+    from pdnav_core.verifier.verifier import resolve_weights
+
+    weights = resolve_weights(args.model)
+    net, meta = load_checkpoint(weights)
+    out = _export(net, _model_trainset(args, meta), weights, args.calibration)
+    print(json.dumps({"weights": str(weights), "int8": str(out), "bytes": out.stat().st_size}))
     return 0
 
 
@@ -186,28 +255,29 @@ def _val_logits(net: Any, data: Any) -> Any:
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
+    import numpy as np
     import torch
 
-    from pdnav_core.errors import InputError
-    from pdnav_core.verifier.dataset import load_cached
     from pdnav_core.verifier.network import load_checkpoint
+    from pdnav_core.verifier.runtime import OnnxRunner, int8_path
     from pdnav_core.verifier.train import evaluate
     from pdnav_core.verifier.verifier import resolve_weights
 
     torch.set_num_threads(args.threads)
-    net, meta = load_checkpoint(resolve_weights(args.model))
-    if args.trainset:
-        folder = Path(args.trainset)
-    elif meta.get("trainset_key"):
-        folder = Path(args.cache).expanduser() / meta["trainset_key"]
-    else:
-        raise InputError("the model names no training set; pass --trainset FOLDER")
-    data = load_cached(folder)
+    weights = resolve_weights(args.model)
+    net, meta = load_checkpoint(weights)
+    data = _model_trainset(args, meta)
     t0 = time.perf_counter()
-    logits = _val_logits(net, data)
+    if args.backend == "int8":
+        x_va = data.split(val=True)[0]
+        runner = OnnxRunner(int8_path(weights), threads=args.threads)
+        logits = np.concatenate([runner(x_va[i:i + 100].transpose(0, 3, 1, 2)) for i in range(0, len(x_va), 100)])
+    else:
+        logits = _val_logits(net, data)
     ms = (time.perf_counter() - t0) * 1000 / max(len(logits), 1)
     res = evaluate(logits, data.split(val=True)[1])
-    res.update(samples=len(logits), ms_per_crop=round(ms, 3), backbone=net.config.backbone, trainset=folder.name)
+    res.update(samples=len(logits), ms_per_crop=round(ms, 3), backbone=net.config.backbone,
+               trainset=data.manifest.get("key", ""), backend=args.backend)
     print(json.dumps(res))
     return 0
 
@@ -229,12 +299,13 @@ def cmd_bench(args: argparse.Namespace) -> int:
             image = read_rgb(_shared("datasets", "mot15", "TUD-Stadtmitte", "img1", "000001.jpg"))
         except DataNotFoundError:
             image = np.random.default_rng(0).integers(0, 256, (480, 640, 3), dtype=np.uint8)
-    v = load_verifier(args.model, mode="paper", compile=not args.no_compile)
+    v = load_verifier(args.model, mode="paper", compile=not args.no_compile, backend=args.backend)
     res = bench_verifier(v, image, COUNTS, repeats=args.repeats)
     cfg = v.net.config
-    name = cfg.backbone + (f"[{cfg.num_blocks} blocks]" if cfg.backbone == "lite0" else "")
+    name = cfg.backbone + (f"[{cfg.num_blocks} blocks]" if cfg.backbone == "lite0" else "") + f" {v.backend}"
     for n, ms in res.items():
         print(f"{name}: {n:3d} proposals: {ms:8.2f} ms per frame")
     print(json.dumps({"ms_per_frame": {str(n): round(ms, 3) for n, ms in res.items()}, "threads": args.threads,
-                      "backbone": cfg.backbone, "num_blocks": cfg.num_blocks, "compiled": not args.no_compile}))
+                      "backbone": cfg.backbone, "num_blocks": cfg.num_blocks, "backend": v.backend,
+                      "compiled": not args.no_compile}))
     return 0

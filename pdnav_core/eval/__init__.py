@@ -9,6 +9,7 @@ from pdnav_core.eval.detection import (
     evaluate,
     frames_from_tables,
     match_frame,
+    perfect_rerank,
     plot_curves,
 )
 from pdnav_core.eval.sources import GroundTruth, load_ground_truth, read_mot_detections
@@ -24,6 +25,7 @@ __all__ = [
     "frames_from_tables",
     "load_ground_truth",
     "match_frame",
+    "perfect_rerank",
     "plot_curves",
     "read_mot_detections",
 ]

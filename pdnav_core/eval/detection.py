@@ -212,6 +212,24 @@ def evaluate(frames: Sequence[Frame], setting: Setting | str) -> Curve:
     )
 
 
+def perfect_rerank(frames: Sequence[Frame], setting: Setting | str) -> list[Frame]:
+    """The same detections, rescored so that every one overlapping a counted person (not ignore, in the
+    setting's height range) at IoU >= 0.5 ranks above all the others, order kept within each group.
+
+    Evaluating the result gives the best LAMR that any rescoring of these boxes (a perfect verifier) can reach.
+    """
+    st = SETTINGS[setting] if isinstance(setting, str) else setting
+    scores = np.concatenate([f.scores for f in frames]) if frames else np.zeros(0)
+    lift = float(np.ptp(scores)) + 1.0 if scores.size else 0.0  # a hit outranks every miss of every frame
+    out = []
+    for f in frames:
+        counted = ~f.gt_ignore & (f.gt[:, 3] >= st.hmin) & (f.gt[:, 3] < st.hmax)
+        ov = overlaps(f.dt, f.gt[counted], np.zeros(int(counted.sum()), dtype=bool))
+        hit = ov.max(axis=1) >= MATCH_THRESHOLD if ov.size else np.zeros(f.dt.shape[0], dtype=bool)
+        out.append(Frame(f.gt, f.dt, f.scores + lift * hit, f.gt_ignore))
+    return out
+
+
 def frames_from_tables(
     gt: Mapping[int, tuple[np.ndarray, np.ndarray]],
     det: Mapping[int, tuple[np.ndarray, np.ndarray]],

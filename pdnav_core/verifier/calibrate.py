@@ -81,7 +81,7 @@ def negative_proposals(
 
 def fit_fusion_on_sequence(
     detector: Detector, logits_fn: Callable[[np.ndarray, np.ndarray], np.ndarray], seq: Path,
-    negative_images: list[Path] = (),
+    negative_images: list[Path] = (), veto: bool = False,
 ) -> FusionRule:
     """The fusion rule fitted on ``seq``'s labelled proposals, plus all proposals on ``negative_images``.
 
@@ -95,4 +95,4 @@ def fit_fusion_on_sequence(
     logits = np.concatenate([logits, n_logits])
     labels = np.concatenate([labels, np.zeros(len(n_acf), bool)])
     source = seq.name + (f" + {len(list(negative_images))} person-free images" if len(negative_images) else "")
-    return fit_fusion(acf, logits, labels, source=source)
+    return fit_fusion(acf, logits, labels, source=source, veto=veto)

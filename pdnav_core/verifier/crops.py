@@ -5,9 +5,19 @@ larger padded window (``modelDsPad`` = 128 x 64) centred on it. The verifier see
 to 64 x 64: this is exactly the 64x128 window of the INRIA training crops, so training and inference crops agree.
 Windows reaching outside the image are filled by replicating the border pixels (as the toolbox's ``bbApply('crop',
 ..., 'replicate')`` does when it samples training windows), so the network never sees a black frame edge.
+
+Resampling, and why: a window several times larger than 64 px must be low-pass filtered before it is sampled, or
+thin structures alias. A single ``cv2.resize(INTER_AREA)`` per crop does that, but costs up to 0.5 ms for a 380-px
+window (non-integer factors take OpenCV's slow general path), i.e. a third of the verifier's budget at 20
+proposals. Instead the frame is halved per axis, as often as the window needs, with exact 2:1 box averages
+(``INTER_AREA`` at integer factors, its fast path, built once per frame and axis count); the window is then read
+from the level where its factor is in [1, 2) with one bilinear ``warpAffine`` (border replication built in), which
+still touches every source pixel. Measured: 0.4 ms instead of 3.2 ms for 20 random windows (see README).
 """
 
 from __future__ import annotations
+
+import math
 
 import cv2
 import numpy as np
@@ -32,11 +42,45 @@ def proposal_windows(boxes: np.ndarray, context: tuple[float, float] = DEFAULT_C
     return np.stack([cx - w / 2.0, cy - h / 2.0, w, h], axis=1)
 
 
+class HalvingPyramid:
+    """The frame box-averaged 2:1 ``kx`` times across and ``ky`` times down, each level built on first use.
+
+    Pixel ``i`` of an axis halved ``k`` times covers source pixels ``[i 2^k, (i+1) 2^k)`` (an odd last row or
+    column is dropped), so level coordinates are source coordinates divided by ``2^k``.
+    """
+
+    def __init__(self, image: np.ndarray) -> None:
+        self._levels: dict[tuple[int, int], np.ndarray] = {(0, 0): image}
+
+    def level(self, kx: int, ky: int) -> np.ndarray:
+        if (kx, ky) not in self._levels:
+            if kx > 0 and ky > 0:  # both axes: OpenCV's integer-factor INTER_AREA path (fast)
+                src = self.level(kx - 1, ky - 1)
+                h, w = src.shape[0] // 2, src.shape[1] // 2
+                lvl = cv2.resize(src[: 2 * h, : 2 * w], (w, h), interpolation=cv2.INTER_AREA)
+            elif ky > 0:  # rows only: mean of even and odd rows (strided views, no copy)
+                src = self.level(kx, ky - 1)
+                h = src.shape[0] // 2
+                lvl = cv2.addWeighted(src[0 : 2 * h : 2], 0.5, src[1 : 2 * h : 2], 0.5, 0.0)
+            else:  # columns only (windows wider than tall: rare)
+                src = self.level(kx - 1, ky)
+                w = src.shape[1] // 2
+                lvl = cv2.resize(src[:, : 2 * w], (w, src.shape[0]), interpolation=cv2.INTER_AREA)
+            self._levels[(kx, ky)] = lvl
+        return self._levels[(kx, ky)]
+
+
+def _halvings(extent: float, size: int, axis_len: int) -> int:
+    """How often to halve an axis so that ``extent`` source pixels map onto ``size`` with a factor in [1, 2)."""
+    k = int(math.floor(math.log2(extent / size))) if extent >= size else 0
+    return min(k, max(int(math.floor(math.log2(axis_len))), 0))
+
+
 def crop_windows(image: np.ndarray, windows: np.ndarray, size: int = 64) -> np.ndarray:
     """Crop each 0-based window ``[x0 y0 w h]`` (pixel edges, may be fractional or outside the image), pad it by
-    border replication where it leaves the image, and resize it to ``size x size`` (INTER_AREA when shrinking).
+    border replication where it leaves the image, and resample it to ``size x size`` (anti-aliased when shrinking).
 
-    Returns an (n, size, size, 3) uint8 array. Windows are rounded outward to whole pixels.
+    Returns an (n, size, size, 3) uint8 array.
     """
     if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
         raise InputError(f"image must be an HxWx3 uint8 array, got shape {image.shape} dtype {image.dtype}")
@@ -46,27 +90,16 @@ def crop_windows(image: np.ndarray, windows: np.ndarray, size: int = 64) -> np.n
     if np.any(win[:, 2:] <= 0):
         raise InputError("crop windows must have positive width and height")
     out = np.empty((len(win), size, size, 3), dtype=np.uint8)
+    pyramid = HalvingPyramid(image)
     ih, iw = image.shape[:2]
-    for i, (x0f, y0f, wf, hf) in enumerate(win):
-        x0 = int(np.floor(x0f))
-        y0 = int(np.floor(y0f))
-        x1 = max(int(np.ceil(x0f + wf)), x0 + 1)
-        y1 = max(int(np.ceil(y0f + hf)), y0 + 1)
-        cx0, cy0, cx1, cy1 = max(x0, 0), max(y0, 0), min(x1, iw), min(y1, ih)
-        if cx0 >= cx1 or cy0 >= cy1:
-            # Entirely outside: replicate the nearest border pixel row/column.
-            cx0, cx1 = (iw - 1, iw) if x0 >= iw else (0, 1) if x1 <= 0 else (cx0, cx1)
-            cy0, cy1 = (ih - 1, ih) if y0 >= ih else (0, 1) if y1 <= 0 else (cy0, cy1)
-        patch = image[cy0:cy1, cx0:cx1]
-        if (cx0, cy0, cx1, cy1) != (x0, y0, x1, y1):
-            patch = cv2.copyMakeBorder(
-                patch,
-                max(cy0 - y0, 0), max(y1 - cy1, 0), max(cx0 - x0, 0), max(x1 - cx1, 0),
-                cv2.BORDER_REPLICATE,
-            )
-        ph, pw = patch.shape[:2]
-        interp = cv2.INTER_AREA if ph >= size and pw >= size else cv2.INTER_LINEAR
-        out[i] = cv2.resize(patch, (size, size), interpolation=interp)
+    for i, (x0, y0, w, h) in enumerate(win):
+        kx, ky = _halvings(w, size, iw), _halvings(h, size, ih)
+        fx, fy = 2.0**kx, 2.0**ky
+        sx, sy = w / size, h / size
+        # Output pixel centre u + 0.5 sits at source x0 + (u + 0.5) sx, i.e. level pixel (x0 + (u + 0.5) sx) / fx - 0.5.
+        m = np.array([[sx / fx, 0.0, (x0 + 0.5 * sx) / fx - 0.5], [0.0, sy / fy, (y0 + 0.5 * sy) / fy - 0.5]])
+        cv2.warpAffine(pyramid.level(kx, ky), m, (size, size), dst=out[i],
+                       flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
     return out
 
 

@@ -11,7 +11,7 @@
   one photo) never sit on both sides, which would make the validation accuracy optimistic.
 
 The cache (``<cache>/<key>/data.npz`` + ``manifest.json``) is keyed by everything that changes the result: the
-source file lists, the seed, the parameters and the detector model's sha256.
+source file lists, the seed, the parameters, the detector model's sha256 and ``TRAINSET_VERSION`` (the crop code).
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ from pdnav_core.verifier.crops import DEFAULT_CONTEXT, crop_proposals, crop_wind
 log = logging.getLogger(__name__)
 
 TRAINSET_FORMAT = "pdnav-verifier-trainset"
-TRAINSET_VERSION = 1
+TRAINSET_VERSION = 2  # 2: crops resampled by the halving pyramid (crops.py)
 IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp")
 #: The person window inside an INRIA 96x160 crop: x0, y0, w, h (16-px margin around 64x128).
 INRIA_WINDOW = (16, 16, 64, 128)

@@ -8,9 +8,14 @@ Modes (``verify``):
   (ACF units); proposals below ``threshold`` are dropped (default: none, the full ranking is kept, as ACF alone
   keeps everything above its cascade threshold).
 
-All crops of a frame go through the network as one batch. For speed the network is traced with TorchScript and
-frozen (``torch.jit.freeze`` folds batch-norm into the convolutions), runs channels-last, and is executed without
-the profiling executor (see :meth:`Verifier.logits`); measured about 2x faster than eager PyTorch.
+All crops of a frame go through the network as one batch, on one of two backends:
+
+* ``int8``: the weights' ``.int8.onnx`` export in ONNX Runtime (:mod:`pdnav_core.verifier.runtime`), the fastest;
+* ``torch``: the network traced with TorchScript and frozen (``torch.jit.freeze`` folds batch-norm into the
+  convolutions), channels-last, executed without the profiling executor (see :meth:`Verifier.logits`); measured
+  about 2x faster than eager PyTorch.
+
+``load_verifier(backend="auto")`` takes ``int8`` when a matching export sits next to the weights, else ``torch``.
 """
 
 from __future__ import annotations
@@ -18,20 +23,22 @@ from __future__ import annotations
 import logging
 import warnings
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import torch
 
-from pdnav_core.errors import ConfigError, InputError, ModelFormatError
+from pdnav_core.errors import ConfigError, DataNotFoundError, InputError, ModelFormatError
 from pdnav_core.paths import model_path
 from pdnav_core.verifier.crops import DEFAULT_CONTEXT, crop_proposals
 from pdnav_core.verifier.fusion import FusionRule
 from pdnav_core.verifier.network import INPUT_SIZE, VerifierNet, load_checkpoint
+from pdnav_core.verifier.runtime import OnnxRunner, int8_path, weights_digest
 
 log = logging.getLogger(__name__)
 
 MODES = ("paper", "fused")
+BACKENDS = ("auto", "int8", "torch")
 PAPER_THRESHOLD = 40.0
 DEFAULT_WEIGHTS = "verifier_default.pt"
 
@@ -41,8 +48,9 @@ class Verifier:
 
     def __init__(
         self, net: VerifierNet, meta: dict[str, Any] | None = None, mode: str | None = None,
-        threshold: float | None = None, compile: bool = True,
+        threshold: float | None = None, compile: bool = True, runner: Callable[[np.ndarray], np.ndarray] | None = None,
     ) -> None:
+        """``runner`` (e.g. an :class:`OnnxRunner` of this network) replaces the torch network at inference."""
         self.meta = meta or {}
         self.mode = mode or self.meta.get("default_mode", "paper")
         if self.mode not in MODES:
@@ -55,7 +63,9 @@ class Verifier:
         self.context = (float(context[0]), float(context[1]))
         self.net = net.eval()
         self.calls = 0  # network invocations, for tests and statistics
-        self._run = self._compile(net) if compile else net
+        self.backend = "int8" if runner is not None else "torch"
+        self._runner = runner
+        self._run = None if runner is not None else self._compile(net) if compile else net
 
     @staticmethod
     def _compile(net: VerifierNet) -> torch.nn.Module:
@@ -72,12 +82,14 @@ class Verifier:
         if len(boxes) == 0:
             return np.empty(0, np.float32)
         crops = crop_proposals(rgb, boxes, INPUT_SIZE, self.context)
+        self.calls += 1
+        if self._runner is not None:
+            return self._runner(crops.transpose(0, 3, 1, 2).astype(np.float32)).astype(np.float32)
         x = torch.from_numpy(crops).permute(0, 3, 1, 2).float().contiguous(memory_format=torch.channels_last)
         # The frozen graph runs in the plain interpreter: the profiling executor would re-specialise (and the
         # fuser recompile) for every new batch size, i.e. every new proposal count, costing up to ~1 s per frame.
         with torch.inference_mode(), torch.jit.optimized_execution(False):
             out = self._run(x)
-        self.calls += 1
         return out.numpy().astype(np.float32).reshape(-1)
 
     def probabilities(self, rgb: np.ndarray, boxes: np.ndarray) -> np.ndarray:
@@ -124,11 +136,28 @@ def resolve_weights(spec: str | Path) -> Path:
 
 
 def load_verifier(spec: str | Path = "default", mode: str | None = None, threshold: float | None = None,
-                  compile: bool = True) -> Verifier:
+                  compile: bool = True, backend: str = "auto") -> Verifier:
     """Load a verifier: ``"default"`` (shipped with pdnav) or a checkpoint path written by ``pdnav train verifier``.
 
-    ``mode`` None = the checkpoint's measured default mode. Raises ModelFormatError for a corrupt or
-    mismatched file, DataNotFoundError for a missing one.
+    ``mode`` None = the checkpoint's measured default mode. ``backend``: ``int8`` (the ``.int8.onnx`` next to the
+    weights, required), ``torch``, or ``auto`` (int8 when present and made from these weights, else torch, with a
+    warning for a stale export). ONNX Runtime gets as many threads as torch. Raises ModelFormatError for a corrupt
+    or mismatched file, DataNotFoundError for a missing one.
     """
-    net, meta = load_checkpoint(resolve_weights(spec))
-    return Verifier(net, meta, mode=mode, threshold=threshold, compile=compile)
+    if backend not in BACKENDS:
+        raise ConfigError(f"verifier backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    weights = resolve_weights(spec)
+    net, meta = load_checkpoint(weights)
+    runner = None
+    onnx_file = int8_path(weights)
+    if backend == "int8" or (backend == "auto" and onnx_file.is_file()):
+        if not onnx_file.is_file():
+            raise DataNotFoundError(f"no int8 export {onnx_file} next to {weights}: make it with `pdnav export verifier`")
+        runner = OnnxRunner(onnx_file, threads=torch.get_num_threads())
+        if runner.digest != weights_digest(net):
+            msg = f"{onnx_file} was not exported from {weights} (weights digest differs): re-run `pdnav export verifier`"
+            if backend == "int8":
+                raise ModelFormatError(msg)
+            log.warning("%s; using the torch backend", msg)
+            runner = None
+    return Verifier(net, meta, mode=mode, threshold=threshold, compile=compile, runner=runner)

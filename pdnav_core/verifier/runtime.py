@@ -1,0 +1,109 @@
+"""Fast CPU inference for a trained verifier: its network exported to ONNX and quantised to int8.
+
+Why: at 20 proposals the frozen TorchScript graph and ONNX Runtime's float32 kernels both take about 11 ms on two
+cores of this machine, over the 10 ms budget; ONNX Runtime's int8 kernels (AVX-512 VNNI here) take about 7.5 ms
+(measured, see README "CNN verifier"). Quantisation is static (activation ranges calibrated once on training crops,
+QDQ format, per-channel weights), so the file is self-contained and needs no data at run time.
+
+The ``.int8.onnx`` file lives next to its ``.pt`` weights and records a digest of the weights it was made from;
+a file whose digest does not match its weights is stale and is not used.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import tempfile
+import warnings
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from pdnav_core.errors import DataNotFoundError, ModelFormatError
+from pdnav_core.verifier.network import INPUT_SIZE, VerifierNet
+
+INT8_SUFFIX = ".int8.onnx"
+DIGEST_KEY = "pdnav_weights_sha256"
+CALIBRATION_BATCH = 50
+
+
+def weights_digest(net: VerifierNet) -> str:
+    """sha256 over the network's parameter names, shapes and values (not its metadata)."""
+    h = hashlib.sha256()
+    for name, tensor in sorted(net.state_dict().items()):
+        t = tensor.detach().cpu().contiguous()
+        h.update(f"{name}:{tuple(t.shape)}:{t.dtype}\n".encode())
+        h.update(t.numpy().tobytes())
+    return h.hexdigest()
+
+
+def int8_path(weights: Path) -> Path:
+    """``verifier.pt`` -> ``verifier.int8.onnx``."""
+    return weights.with_name(weights.stem + INT8_SUFFIX)
+
+
+def export_int8(net: VerifierNet, calibration: np.ndarray, out: Path) -> Path:
+    """Export ``net`` to ONNX, quantise it to int8 calibrated on ``calibration`` crops ((n, 64, 64, 3) uint8), and
+    write it to ``out`` with the weights' digest. Deterministic for the same weights and crops."""
+    import onnx
+    from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
+    from onnxruntime.quantization.shape_inference import quant_pre_process
+
+    crops = np.asarray(calibration)
+    if crops.ndim != 4 or crops.shape[1:] != (INPUT_SIZE, INPUT_SIZE, 3) or len(crops) == 0:
+        raise ModelFormatError(f"calibration crops must be (n, {INPUT_SIZE}, {INPUT_SIZE}, 3), got {crops.shape}")
+    batches = [np.ascontiguousarray(crops[i:i + CALIBRATION_BATCH].transpose(0, 3, 1, 2), dtype=np.float32)
+               for i in range(0, len(crops), CALIBRATION_BATCH)]
+
+    class Reader(CalibrationDataReader):
+        def __init__(self) -> None:
+            self._it = iter({"x": b} for b in batches)
+
+        def get_next(self) -> dict[str, np.ndarray] | None:
+            return next(self._it, None)
+
+    net = net.eval()
+    with tempfile.TemporaryDirectory() as tmp:
+        fp32, pre, q8 = Path(tmp, "fp32.onnx"), Path(tmp, "pre.onnx"), Path(tmp, "int8.onnx")
+        with warnings.catch_warnings(), torch.inference_mode():
+            warnings.simplefilter("ignore")  # tracer warnings: the padding sizes are constant at 64x64
+            torch.onnx.export(net, (torch.zeros(2, 3, INPUT_SIZE, INPUT_SIZE),), str(fp32), input_names=["x"],
+                              output_names=["logit"], dynamic_axes={"x": {0: "n"}, "logit": {0: "n"}},
+                              opset_version=17, dynamo=False)
+        quant_pre_process(str(fp32), str(pre))
+        quantize_static(str(pre), str(q8), Reader(), quant_format=QuantFormat.QDQ, per_channel=True,
+                        activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8)
+        model = onnx.load(str(q8))
+    entry = model.metadata_props.add()
+    entry.key, entry.value = DIGEST_KEY, weights_digest(net)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp_out = out.with_name(out.name + ".tmp")
+    onnx.save(model, str(tmp_out))
+    tmp_out.replace(out)
+    return out
+
+
+class OnnxRunner:
+    """An int8 verifier network in ONNX Runtime: ``runner(x)`` maps (n, 3, 64, 64) float32 RGB 0..255 to (n,) logits.
+
+    Threads do not spin while idle, so the other pipeline stages sharing the cores keep them.
+    """
+
+    def __init__(self, path: Path, threads: int = 1) -> None:
+        import onnxruntime as ort
+
+        if not path.is_file():
+            raise DataNotFoundError(f"int8 verifier model not found: {path}")
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = max(int(threads), 1)
+        opts.inter_op_num_threads = 1
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        try:
+            self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        except Exception as exc:  # onnxruntime raises its own exception types for bad files
+            raise ModelFormatError(f"cannot load int8 verifier model {path}: {exc}") from exc
+        self.path = path
+        self.digest = self.session.get_modelmeta().custom_metadata_map.get(DIGEST_KEY, "")
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        return self.session.run(None, {"x": np.ascontiguousarray(x, dtype=np.float32)})[0].reshape(-1)
