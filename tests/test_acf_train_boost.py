@@ -138,3 +138,29 @@ def test_part_windows_are_below_the_match_threshold(tmp_path) -> None:
     cv2.imwrite(str(tmp_path / "a.png"), img)
     wins = W.inria_part_windows(tmp_path)
     assert wins.shape == (2, 192, 128, 3)
+
+
+def test_too_big_window_is_centred_and_below_the_match_threshold(tmp_path) -> None:
+    """The too-big negative's object box is 1.45 x the person about its centre: IoU 1 / 1.45^2 = 0.476."""
+    import cv2
+
+    from pdnav_core.eval.detection import overlaps
+
+    person = W.inria_crop_box(dy=W.INRIA_CROP_DY)
+    s = 1.45
+    big = np.array([[person[0] + person[2] * (1 - s) / 2, person[1] + person[3] * (1 - s) / 2,
+                     s * person[2], s * person[3]]])
+    assert overlaps(big, person[None], np.zeros(1, bool))[0, 0] == pytest.approx(1 / s**2)
+    # A white stripe as wide as the person, centred: it covers 1.45x fewer window columns than in the positive.
+    img = np.zeros((160, 96, 3), np.uint8)
+    img[:, 29:69] = 255
+    cv2.imwrite(str(tmp_path / "a.png"), img)
+    wins = W.inria_big_windows(tmp_path)
+    pos = W.inria_positive_windows(tmp_path)
+    assert wins.shape == pos.shape == (1, 192, 128, 3)
+    def white(win: np.ndarray) -> float:
+        return float((win[96, :, 0] > 127).sum())  # white columns of the middle row
+
+    assert white(pos[0]) / white(wins[0]) == pytest.approx(1.45, rel=0.06)
+    cols = np.flatnonzero(wins[0][96, :, 0] > 127)
+    assert abs((cols[0] + cols[-1]) / 2 - 63.5) <= 1.5  # centred

@@ -57,6 +57,7 @@ class TrainConfig:
     pos_n_trn: int = 1  # positive jitter: translations per axis (toolbox pJitter.nTrn; 1 = none)
     pos_m_trn: float = 0.0  # positive jitter: largest translation in crop pixels (pJitter.mTrn)
     part_negatives: bool = False  # add head/torso and leg windows of every positive crop as negatives
+    big_negatives: bool = False  # add a window 1.45 x the person of every positive crop as a negative
     neg_flip: bool = False  # also use the mirror image of every negative image (not in the toolbox)
     neg_scales: tuple[float, ...] = (1.0,)  # negative images are also used resized by these factors
     casc_thr: float = -1.0
@@ -227,6 +228,10 @@ def train_acf(cfg: TrainConfig, log: TrainLog | None = None):
     if cfg.part_negatives:
         x_parts = window_features(W.inria_part_windows(pos_dir, cfg.n_pos, cfg.pos_dy))
         log(f"part-of-person negatives: {x_parts.shape[0]} windows (kept in every stage)")
+    if cfg.big_negatives:
+        x_big = window_features(W.inria_big_windows(pos_dir, cfg.n_pos, cfg.pos_dy))
+        x_parts = np.concatenate([x_parts, x_big])
+        log(f"too-big negatives: {x_big.shape[0]} windows (kept in every stage)")
     detector = None
     clf = None
     for stage, n_weak in enumerate(cfg.n_weak):

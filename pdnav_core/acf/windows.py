@@ -28,6 +28,11 @@ every crop's mirror is in the set); the height stays 96. The crop rows then beco
 **Part-of-person negatives** (optional, not in the toolbox): the head-and-torso and the legs of every
 crop, each a window whose object box is 0.7 x the person (IoU 0.49, i.e. a false positive under the
 Caltech rule). They target the detector's high-scoring boxes on the lower or upper body of a person.
+
+**Too-big negatives** (optional, not in the toolbox): per crop, the window of a box 1.45 x the person about
+its centre (IoU 0.48). They target boxes far too tall for the person inside (the top false positives on
+TUD-Campus are such boxes, 1.4 x the person). The scored 128 x 64 region then needs 9 replicated rows above
+and below the crop.
 """
 
 from __future__ import annotations
@@ -167,6 +172,23 @@ def inria_part_windows(folder: Path, limit: int | None = None, dy: float = INRIA
         img = read_image(f)
         for j, b in enumerate(boxes):
             out[2 * i + j] = crop_window(img, b)
+    return out
+
+
+def inria_big_windows(folder: Path, limit: int | None = None, dy: float = INRIA_CROP_DY,
+                      scale: float = 1.45) -> np.ndarray:
+    """Too-big negatives: per crop, the window of a squarified box ``scale`` x the person about its centre
+    (IoU ``1 / scale**2`` = 0.48 at 1.45: a false positive under the IoU >= 0.5 rule). N x 192 x 128 x 3 uint8."""
+    files = list_images(folder)
+    if limit is not None:
+        files = files[:limit]
+    person = inria_crop_box(dy=dy)
+    cx, cy = person[0] + person[2] / 2, person[1] + person[3] / 2
+    w, h = person[2] * scale, person[3] * scale
+    box = window_boxes(np.array([[cx - w / 2, cy - h / 2, w, h]]))[0]
+    out = np.empty((len(files), *MODEL_DS_BIG, 3), dtype=np.uint8)
+    for i, f in enumerate(files):
+        out[i] = crop_window(read_image(f), box)
     return out
 
 

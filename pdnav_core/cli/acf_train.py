@@ -32,6 +32,8 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
                    help="positive jitter: largest translation in crop pixels (pJitter.mTrn; default 0)")
     p.add_argument("--part-negatives", action="store_true",
                    help="add head/torso and leg windows (IoU 0.49 with the person) of every crop as negatives")
+    p.add_argument("--big-negatives", action="store_true",
+                   help="add the window of a box 1.45x the person (IoU 0.48) of every crop as a negative")
     p.add_argument("--neg-flip", action="store_true", help="also mine the mirrored negative images")
     p.add_argument("--neg-scales", default="1", help="negative images resized by these factors (default: 1)")
     p.add_argument("--pos-dir", default="", help="INRIA 96x160 crops (default: shared inria/train_pos_96x160)")
@@ -74,7 +76,8 @@ def _run(args: argparse.Namespace) -> int:
     cfg = TrainConfig(**extra, pos_dir=args.pos_dir, neg_dir=args.neg_dir, seed=args.seed, n_weak=n_weak,
                       n_neg=args.n_neg, n_acc_neg=args.n_acc_neg, n_per_neg=args.n_per_neg,
                       n_oct_up=args.n_oct_up, pos_n_trn=args.pos_n_trn,
-                      pos_m_trn=args.pos_m_trn, part_negatives=args.part_negatives, neg_flip=args.neg_flip, neg_scales=neg_scales)
+                      pos_m_trn=args.pos_m_trn, part_negatives=args.part_negatives,
+                      big_negatives=args.big_negatives, neg_flip=args.neg_flip, neg_scales=neg_scales)
     log = TrainLog(echo=tqdm.write)
     model = train_acf(cfg, log)
     out = Path(args.out)

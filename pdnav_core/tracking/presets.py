@@ -7,8 +7,8 @@ frames (3 hits in 4), which tolerates one missed detection of a new person: it k
 figures and helps the project's own, less sensitive ACF model; so does refusing to start a track on a
 box that overlaps a confirmed track by IoU > 0.5 (a second, mis-scaled box on a tracked person).
 ``min_score`` depends on the detector's score scale (ACF units here). With the project's own detections
-(ACF + verifier) TUD-Campus MOTA falls off a cliff between 30 and 35 (sweep 20/25/30/35/40: 66.0/63.0/67.4/58.8/
-54.9; TUD-Stadtmitte 77.7/78.5/77.3/77.1/78.2), so 30, the top of the plateau, chosen on these same sequences.
+(ACF + verifier) TUD-Campus MOTA falls off a cliff above 30 (sweep 20/25/30/35/40: 62.4/68.2/64.9/56.0/43.5;
+TUD-Stadtmitte 74.2/77.9/77.3/77.9/73.6), so 30, chosen on these same sequences.
 """
 
 from __future__ import annotations
