@@ -203,3 +203,13 @@ def test_pdnav_detect_uses_the_verifier(shared: Path, tmp_path: Path) -> None:
     assert len(out["fused_thr"]) == 0
     assert len(out["paper"]) <= int((acf[:, 6] >= 40).sum())
     assert np.all(out["paper"][:, 6] >= 40)
+
+
+def test_eval_verifier_on_a_sequence_reports_both_aucs(shared: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from pdnav_core.cli.main import main
+
+    seq = shared / "datasets" / "mot15" / "ETH-Bahnhof-first11"
+    assert main(["eval", "verifier", "--sequence", str(seq)]) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert res["proposals"] > res["pedestrians"] > 10
+    assert 0.5 < res["auc_acf_score"] <= 1.0 and 0.0 <= res["auc_cnn_logit"] <= 1.0

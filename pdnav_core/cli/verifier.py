@@ -74,6 +74,10 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
     e.add_argument("--threads", type=int, default=2, help="torch threads (default: 2)")
     e.add_argument("--backend", choices=("torch", "int8"), default="torch",
                    help="torch: the .pt network; int8: its .int8.onnx export (default: torch)")
+    e.add_argument("--sequence", default=None, metavar="SEQ",
+                   help="instead: ROC AUC of the ACF score and of the CNN logit among the ACF proposals of MOT "
+                        "sequence SEQ (pedestrian = IoU >= 0.5 with a ground-truth person)")
+    e.add_argument("--acf-model", default="default", help="with --sequence: ACF model (default: default)")
     e.set_defaults(func=cmd_eval)
 
     x = groups["export"].add_parser("verifier", help="write the int8 ONNX export next to verifier weights")
@@ -264,6 +268,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from pdnav_core.verifier.verifier import resolve_weights
 
     torch.set_num_threads(args.threads)
+    if args.sequence:
+        return _eval_on_sequence(args)
     weights = resolve_weights(args.model)
     net, meta = load_checkpoint(weights)
     data = _model_trainset(args, meta)
@@ -278,6 +284,21 @@ def cmd_eval(args: argparse.Namespace) -> int:
     res = evaluate(logits, data.split(val=True)[1])
     res.update(samples=len(logits), ms_per_crop=round(ms, 3), backbone=net.config.backbone,
                trainset=data.manifest.get("key", ""), backend=args.backend)
+    print(json.dumps(res))
+    return 0
+
+
+def _eval_on_sequence(args: argparse.Namespace) -> int:
+    """How well each score separates well-placed proposals from the rest on a real sequence."""
+    from pdnav_core.acf import load_detector
+    from pdnav_core.verifier.calibrate import labelled_proposals
+    from pdnav_core.verifier.train import roc_auc
+    from pdnav_core.verifier.verifier import load_verifier
+
+    verifier = load_verifier(args.model, mode="paper", backend="int8" if args.backend == "int8" else "torch")
+    acf, logits, labels = labelled_proposals(load_detector(args.acf_model), verifier.logits, Path(args.sequence))
+    res = {"sequence": str(args.sequence), "proposals": int(len(labels)), "pedestrians": int(labels.sum()),
+           "auc_acf_score": roc_auc(acf, labels), "auc_cnn_logit": roc_auc(logits, labels), "backend": verifier.backend}
     print(json.dumps(res))
     return 0
 
