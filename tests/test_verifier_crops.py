@@ -89,3 +89,13 @@ def test_shrinking_does_not_alias(axis: int) -> None:
         img[:, ::2] = 255
     out = crop_windows(img, np.array([[10.0, 10.0, 150.0, 300.0]]), 64)[0]
     assert out.std() < 1.0 and abs(float(out.mean()) - 127.5) < 1.0
+
+
+def test_bench_baseline_crops_agree_with_the_verifier_crops() -> None:
+    from pdnav_core.verifier.bench import area_resize_crops, random_proposals
+
+    rng = np.random.default_rng(5)
+    img = cv2.GaussianBlur(rng.integers(0, 256, (480, 640, 3), dtype=np.uint8), (0, 0), 2.0)
+    boxes = random_proposals(20, 640, 480, rng)
+    diff = np.abs(crop_proposals(img, boxes).astype(float) - area_resize_crops(img, boxes).astype(float))
+    assert diff.mean() < 3.0

@@ -308,7 +308,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     import torch
 
     from pdnav_core.errors import DataNotFoundError
-    from pdnav_core.verifier.bench import COUNTS, bench_verifier
+    from pdnav_core.verifier.bench import COUNTS, bench_crops, bench_verifier
     from pdnav_core.verifier.dataset import read_rgb
     from pdnav_core.verifier.verifier import load_verifier
 
@@ -322,11 +322,15 @@ def cmd_bench(args: argparse.Namespace) -> int:
             image = np.random.default_rng(0).integers(0, 256, (480, 640, 3), dtype=np.uint8)
     v = load_verifier(args.model, mode="paper", compile=not args.no_compile, backend=args.backend)
     res = bench_verifier(v, image, COUNTS, repeats=args.repeats)
+    crops = bench_crops(image, COUNTS, repeats=args.repeats)
     cfg = v.net.config
     name = cfg.backbone + (f"[{cfg.num_blocks} blocks]" if cfg.backbone == "lite0" else "") + f" {v.backend}"
     for n, ms in res.items():
-        print(f"{name}: {n:3d} proposals: {ms:8.2f} ms per frame")
+        print(f"{name}: {n:3d} proposals: {ms:8.2f} ms per frame (crops alone {crops[n][0]:.2f} ms, "
+              f"one INTER_AREA resize per crop {crops[n][1]:.2f} ms)")
     print(json.dumps({"ms_per_frame": {str(n): round(ms, 3) for n, ms in res.items()}, "threads": args.threads,
+                      "crop_ms_per_frame": {str(n): round(c[0], 3) for n, c in crops.items()},
+                      "area_resize_crop_ms_per_frame": {str(n): round(c[1], 3) for n, c in crops.items()},
                       "backbone": cfg.backbone, "num_blocks": cfg.num_blocks, "backend": v.backend,
                       "compiled": not args.no_compile}))
     return 0

@@ -8,11 +8,11 @@ Windows reaching outside the image are filled by replicating the border pixels (
 
 Resampling, and why: a window several times larger than 64 px must be low-pass filtered before it is sampled, or
 thin structures alias. A single ``cv2.resize(INTER_AREA)`` per crop does that, but costs up to 0.5 ms for a 380-px
-window (non-integer factors take OpenCV's slow general path), i.e. a third of the verifier's budget at 20
-proposals. Instead the frame is halved per axis, as often as the window needs, with exact 2:1 box averages
-(``INTER_AREA`` at integer factors, its fast path, built once per frame and axis count); the window is then read
-from the level where its factor is in [1, 2) with one bilinear ``warpAffine`` (border replication built in), which
-still touches every source pixel. Measured: 0.4 ms instead of 3.2 ms for 20 random windows (see README).
+window (non-integer factors take OpenCV's slow general path). Instead the frame is halved, with exact 2:1 box
+averages, as often per axis as the windows need (both axes: ``INTER_AREA`` at factor 2, its fast path; rows
+only: the mean of row pairs), each level built once per frame; each window is then read from the level where its
+factor is in [1, 2) with one bilinear ``warpAffine`` (border replication built in), which still touches every
+source pixel. Measured by ``pdnav bench verifier``: 0.65 ms instead of 3.0 ms for 20 random windows.
 """
 
 from __future__ import annotations

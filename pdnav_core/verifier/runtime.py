@@ -1,8 +1,8 @@
 """Fast CPU inference for a trained verifier: its network exported to ONNX and quantised to int8.
 
-Why: at 20 proposals the frozen TorchScript graph and ONNX Runtime's float32 kernels both take about 11 ms on two
-cores of this machine, over the 10 ms budget; ONNX Runtime's int8 kernels (AVX-512 VNNI here) take about 7.5 ms
-(measured, see README "CNN verifier"). Quantisation is static (activation ranges calibrated once on training crops,
+Why: at 20 proposals the frozen TorchScript graph and ONNX Runtime's float32 kernels both took about 11 ms on two
+cores of this machine, over the 10 ms budget; ONNX Runtime's int8 kernels (AVX-512 VNNI here) about 7.5 ms
+(``pdnav bench verifier --backend int8|torch``; figures in the README). Quantisation is static (activation ranges calibrated once on training crops,
 QDQ format, per-channel weights), so the file is self-contained and needs no data at run time.
 
 The ``.int8.onnx`` file lives next to its ``.pt`` weights and records a digest of the weights it was made from;
