@@ -29,7 +29,8 @@ def add_args(p: argparse.ArgumentParser) -> None:
                    help="keep detections scoring at least this (default: paper mode: the paper's ACF threshold "
                         "40 before the CNN; fused mode: the fusion rule's 50%% point -c/a, in ACF units)")
     p.add_argument("--threads", type=int, default=1,
-                   help="torch CPU threads (default: 1: the other stages need the remaining cores)")
+                   help="CPU threads of the network, torch or ONNX Runtime (default: 1: the other stages need the "
+                        "remaining cores)")
     add_worker_args(p)
     add_common_args(p)
 
