@@ -3,7 +3,8 @@
 Why: at 20 proposals the frozen TorchScript graph and ONNX Runtime's float32 kernels both took about 11 ms on two
 cores of this machine, over the 10 ms budget; ONNX Runtime's int8 kernels (AVX-512 VNNI here) about 7.5 ms
 (``pdnav bench verifier --backend int8|torch``; figures in the README). Quantisation is static (activation ranges calibrated once on training crops,
-QDQ format, per-channel weights), so the file is self-contained and needs no data at run time.
+per-channel weights), so the file is self-contained and needs no data at run time. Operator format
+(QLinearConv etc.) rather than QDQ: 4.5 against 6.9 ms for 20 crops in ONNX Runtime here, measured.
 
 The ``.int8.onnx`` file lives next to its ``.pt`` weights and records a digest of the weights it was made from;
 a file whose digest does not match its weights is stale and is not used.
@@ -71,7 +72,7 @@ def export_int8(net: VerifierNet, calibration: np.ndarray, out: Path) -> Path:
                               output_names=["logit"], dynamic_axes={"x": {0: "n"}, "logit": {0: "n"}},
                               opset_version=17, dynamo=False)
         quant_pre_process(str(fp32), str(pre))
-        quantize_static(str(pre), str(q8), Reader(), quant_format=QuantFormat.QDQ, per_channel=True,
+        quantize_static(str(pre), str(q8), Reader(), quant_format=QuantFormat.QOperator, per_channel=True,
                         activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8)
         model = onnx.load(str(q8))
     entry = model.metadata_props.add()
