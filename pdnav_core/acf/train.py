@@ -224,13 +224,13 @@ def train_acf(cfg: TrainConfig, log: TrainLog | None = None):
         f"{cfg.pos_n_trn ** 2} jitter shifts per crop), "
         f"features {x1.shape[1]}, {time.perf_counter() - t:.1f}s")
     x0 = np.zeros((0, x1.shape[1]), dtype=np.float32)
-    x_parts = np.zeros((0, x1.shape[1]), dtype=np.float32)
+    x_fixed = np.zeros((0, x1.shape[1]), dtype=np.float32)  # negatives cut from the positive crops
     if cfg.part_negatives:
-        x_parts = window_features(W.inria_part_windows(pos_dir, cfg.n_pos, cfg.pos_dy))
-        log(f"part-of-person negatives: {x_parts.shape[0]} windows (kept in every stage)")
+        x_fixed = window_features(W.inria_part_windows(pos_dir, cfg.n_pos, cfg.pos_dy))
+        log(f"part-of-person negatives: {x_fixed.shape[0]} windows (kept in every stage)")
     if cfg.big_negatives:
         x_big = window_features(W.inria_big_windows(pos_dir, cfg.n_pos, cfg.pos_dy))
-        x_parts = np.concatenate([x_parts, x_big])
+        x_fixed = np.concatenate([x_fixed, x_big])
         log(f"too-big negatives: {x_big.shape[0]} windows (kept in every stage)")
     detector = None
     clf = None
@@ -250,7 +250,7 @@ def train_acf(cfg: TrainConfig, log: TrainLog | None = None):
             raise DataNotFoundError(f"no negative windows in {neg_dir}")
         t = time.perf_counter()
         with _progress(n_weak, f"stage {stage} boosting") as bar:
-            clf = train_boosted(np.concatenate([x_parts, x0]), x1, n_weak, rng, cfg.tree, cfg.casc_cal, progress=bar)
+            clf = train_boosted(np.concatenate([x_fixed, x0]), x1, n_weak, rng, cfg.tree, cfg.casc_cal, progress=bar)
         log(f"stage {stage}: {clf.n_weak} trees, first/last tree error {clf.errs[0]:.4f}/{clf.errs[-1]:.4f}, "
             f"final loss {clf.losses[-1]:.3e}, {time.perf_counter() - t:.1f}s")
         detector = make_detector(make_model(clf, cfg, {"stage": stage}))

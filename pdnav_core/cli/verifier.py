@@ -295,7 +295,7 @@ def _eval_on_sequence(args: argparse.Namespace) -> int:
     from pdnav_core.verifier.train import roc_auc
     from pdnav_core.verifier.verifier import load_verifier
 
-    verifier = load_verifier(args.model, mode="paper", backend="int8" if args.backend == "int8" else "torch")
+    verifier = load_verifier(args.model, mode="paper", backend=args.backend)
     acf, logits, labels = labelled_proposals(load_detector(args.acf_model), verifier.logits, Path(args.sequence))
     res = {"sequence": str(args.sequence), "proposals": int(len(labels)), "pedestrians": int(labels.sum()),
            "auc_acf_score": roc_auc(acf, labels), "auc_cnn_logit": roc_auc(logits, labels), "backend": verifier.backend}

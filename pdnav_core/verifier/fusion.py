@@ -20,9 +20,9 @@ the CNN helps on held-out proposals, the fused score is the ACF score.
 Two forms. *two-sided* (``acf + w * logit``) can lift a low-scoring pedestrian the CNN is sure of. *veto*
 (``acf + w * min(logit, 0)``) is the paper's verifier made soft: the CNN can only sink proposals it rejects, and
 the ACF ranking among the rest is kept. The shipped weights use the veto form: on TUD the CNN's logit separates
-well-placed from badly placed boxes on people poorly (ROC AUC 0.64-0.79 against 0.91-0.98 for the ACF score), and
-the two-sided rule lifted badly placed boxes there (measured in the README; a choice made after seeing those
-test figures, stated as such).
+well-placed from badly placed boxes on people poorly (ROC AUC 0.67 / 0.78 against 0.98 / 0.93 for the ACF score,
+``pdnav eval verifier --sequence SEQ``), and the two-sided rule lifted badly placed boxes there (measured in the
+README; a choice made after seeing those test figures, stated as such).
 """
 
 from __future__ import annotations

@@ -65,7 +65,9 @@ class Verifier:
         self.calls = 0  # network invocations, for tests and statistics
         self.backend = "int8" if runner is not None else "torch"
         self._runner = runner
-        self._run = None if runner is not None else self._compile(net) if compile else net
+        self._run = None
+        if runner is None:
+            self._run = self._compile(net) if compile else net
 
     @staticmethod
     def _compile(net: VerifierNet) -> torch.nn.Module:
@@ -84,7 +86,7 @@ class Verifier:
         crops = crop_proposals(rgb, boxes, INPUT_SIZE, self.context)
         self.calls += 1
         if self._runner is not None:
-            return self._runner(np.ascontiguousarray(crops.transpose(0, 3, 1, 2), dtype=np.float32)).astype(np.float32)
+            return self._runner(crops.transpose(0, 3, 1, 2))  # the runner makes it contiguous float32
         x = torch.from_numpy(crops).permute(0, 3, 1, 2).float().contiguous(memory_format=torch.channels_last)
         # The frozen graph runs in the plain interpreter: the profiling executor would re-specialise (and the
         # fuser recompile) for every new batch size, i.e. every new proposal count, costing up to ~1 s per frame.
