@@ -22,11 +22,14 @@ This module is pure file logic (no Zenoh): ``services.recorder`` and ``services.
 
 from __future__ import annotations
 
+import io
 import json
+import stat
 import struct
 import threading
 import time
 from base64 import b64decode, b64encode
+from contextlib import contextmanager
 from dataclasses import MISSING, dataclass, fields
 from pathlib import Path
 from typing import Any, Iterable, Iterator
@@ -272,56 +275,70 @@ class RecordingReader:
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
-        if not self.path.is_file():
-            raise DataNotFoundError(f"recording not found: {self.path}")
+        try:
+            mode = self.path.stat().st_mode
+        except FileNotFoundError:
+            raise DataNotFoundError(f"recording not found: {self.path}") from None
+        except OSError as exc:
+            raise RecordingError(f"{self.path}: cannot read the recording ({exc.strerror or exc})") from None
+        if not stat.S_ISREG(mode):
+            raise RecordingError(f"{self.path}: not an MCAP recording (a directory or other non-regular file)")
 
     def _fail(self, exc: BaseException) -> RecordingError:
         detail = str(exc) or type(exc).__name__
         return RecordingError(f"{self.path}: truncated or corrupt MCAP recording ({detail})")
 
-    def _records(self, topics: list[str] | None) -> Iterator[tuple[Any, Any]]:
-        from mcap.reader import make_reader
+    @contextmanager
+    def _open(self) -> Iterator[Any]:
+        """The mcap reader of the file; any error while the block reads it is a RecordingError naming the file.
+
+        A file too short to hold the magic and a footer is refused here: the mcap library would seek before
+        its start to find the footer, an OSError rather than a format error."""
+        from mcap.reader import FOOTER_SIZE, MAGIC_SIZE, make_reader
 
         try:
             with open(self.path, "rb") as f:
-                reader = make_reader(f, validate_crcs=True)
-                if reader.get_summary() is None:
-                    raise RecordingError(f"{self.path}: truncated MCAP recording (no summary section: the recorder "
-                                         "did not finish the file)")
-                for _schema, channel, message in reader.iter_messages(topics=topics, log_time_order=True):
-                    if channel.message_encoding not in MESSAGE_ENCODINGS:
-                        raise RecordingError(f"{self.path}: channel {channel.topic!r} has message encoding "
-                                             f"{channel.message_encoding!r}, not a pdnav recording")
-                    yield channel, message
+                size = f.seek(0, io.SEEK_END)
+                if size < 2 * MAGIC_SIZE + FOOTER_SIZE:
+                    raise RecordingError(f"{self.path}: truncated MCAP recording ({size} bytes, too short to hold "
+                                         "the magic and a footer)")
+                f.seek(0)
+                yield make_reader(f, validate_crcs=True)
         except RecordingError:
             raise
+        except OSError as exc:
+            raise RecordingError(f"{self.path}: cannot read the recording ({exc.strerror or exc})") from None
         except _read_errors() as exc:
             raise self._fail(exc) from None
+
+    def _summary(self, reader: Any) -> Any:
+        summary = reader.get_summary()
+        if summary is None:
+            raise RecordingError(f"{self.path}: truncated MCAP recording (no summary section: the recorder did not "
+                                 "finish the file)")
+        return summary
+
+    def _records(self, topics: list[str] | None) -> Iterator[tuple[Any, Any]]:
+        with self._open() as reader:
+            self._summary(reader)
+            for _schema, channel, message in reader.iter_messages(topics=topics, log_time_order=True):
+                if channel.message_encoding not in MESSAGE_ENCODINGS:
+                    raise RecordingError(f"{self.path}: channel {channel.topic!r} has message encoding "
+                                         f"{channel.message_encoding!r}, not a pdnav recording")
+                yield channel, message
 
     def root(self) -> str | None:
         """The ``<prefix>/<site>`` the recording was made under (from its ``pdnav`` metadata)."""
-        from mcap.reader import make_reader
-
-        try:
-            with open(self.path, "rb") as f:
-                for meta in make_reader(f).iter_metadata():
-                    if meta.name == "pdnav":
-                        return meta.metadata.get("root")
-        except _read_errors() as exc:
-            raise self._fail(exc) from None
+        with self._open() as reader:
+            for meta in reader.iter_metadata():
+                if meta.name == "pdnav":
+                    return meta.metadata.get("root")
         return None
 
     def topics(self) -> list[str]:
         """Every channel topic (key) in the recording."""
-        from mcap.reader import make_reader
-
-        try:
-            with open(self.path, "rb") as f:
-                summary = make_reader(f).get_summary()
-        except _read_errors() as exc:
-            raise self._fail(exc) from None
-        if summary is None:
-            raise RecordingError(f"{self.path}: truncated MCAP recording (no summary section)")
+        with self._open() as reader:
+            summary = self._summary(reader)
         return sorted({c.topic for c in summary.channels.values()})
 
     def check(self, topics: list[str] | None = None) -> RecordingInfo:

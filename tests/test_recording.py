@@ -8,14 +8,19 @@ info into a fresh tracker and planner, and requires the same tracks, frame by fr
 from __future__ import annotations
 
 import base64
+import contextlib
 import dataclasses
 import json
+import os
+import re
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Iterator
 
 import msgpack
 import numpy as np
@@ -155,6 +160,70 @@ def test_damaged_recording_is_a_clear_error_naming_the_file(tmp_path, damage, ca
     assert main(["replay", str(bad)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("pdnav: error: ") and str(bad) in err and ("truncated" in err or "corrupt" in err)
+
+
+@contextlib.contextmanager
+def _unreadable(data: bytes) -> Iterator[Path]:
+    """A file of ``data`` that this process may see but not read for the block: mode 000 in a directory anyone
+    may enter, and as root (who reads anything) with the effective uid dropped to nobody's."""
+    with tempfile.TemporaryDirectory() as folder:
+        os.chmod(folder, 0o711)
+        path = Path(folder) / "unreadable.mcap"
+        path.write_bytes(data)
+        path.chmod(0)
+        root = os.geteuid() == 0
+        if root:
+            os.seteuid(65534)
+        try:
+            yield path
+        finally:
+            if root:
+                os.seteuid(0)
+
+
+@pytest.mark.parametrize("damage", ["magic_only", "truncated_header", "truncated_in_record", "garbage",
+                                    "garbage_after_magic", "directory", "unreadable"])
+def test_every_malformed_file_is_a_recording_error_naming_it(tmp_path, damage, capsys):
+    """Issue 11 item 8: a file holding only the 8-byte MCAP magic was an uncaught OSError traceback."""
+    good = tmp_path / "good.mcap"
+    _write_sample_recording(good, 5)
+    data = good.read_bytes()
+    bad = tmp_path / f"{damage}.mcap"
+    magic = data[:8]
+    assert magic == b"\x89MCAP0\r\n"
+    contents = {"magic_only": magic, "truncated_header": data[:20], "truncated_in_record": data[:len(data) - 40],
+                "garbage": bytes(np.random.default_rng(0).integers(0, 256, 5000, dtype=np.uint8)),
+                "garbage_after_magic": magic + b"\x01" * 200}
+    if damage == "directory":
+        bad.mkdir()
+    elif damage != "unreadable":
+        bad.write_bytes(contents[damage])
+    with _unreadable(data) if damage == "unreadable" else contextlib.nullcontext(bad) as bad:
+        with pytest.raises(RecordingError, match=re.escape(str(bad))):
+            reader = RecordingReader(bad)
+            reader.check()
+        if damage != "directory":
+            for read in (reader.root, reader.topics, lambda: list(reader.samples())):
+                with pytest.raises(RecordingError, match=re.escape(str(bad))):
+                    read()
+        assert main(["replay", str(bad)]) == 2  # before any Zenoh session
+    err = capsys.readouterr().err
+    assert err.startswith("pdnav: error: ") and str(bad) in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_every_prefix_of_a_recording_is_refused(tmp_path):
+    """A recorder killed at any byte leaves a file that check() refuses with a RecordingError (never OSError)."""
+    good = tmp_path / "good.mcap"
+    _write_sample_recording(good, 2)
+    data = good.read_bytes()
+    bad = tmp_path / "cut.mcap"
+    for n in [*range(64), *range(64, len(data), 29)]:
+        bad.write_bytes(data[:n])
+        with pytest.raises(RecordingError, match="truncated|corrupt"):
+            RecordingReader(bad).check()
+    bad.write_bytes(data)
+    assert RecordingReader(bad).check().messages == 4  # the whole file still reads
 
 
 def test_missing_recording_is_a_clear_error(tmp_path, capsys):
