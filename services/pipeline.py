@@ -8,7 +8,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from pdnav_core.errors import PdnavError
 from pdnav_core.paths import PACKAGE_DIR
@@ -86,10 +86,12 @@ def ingest_args(spec: PipelineSpec) -> list[str]:
     return args
 
 
-def run_pipeline(spec: PipelineSpec, log: Any = print) -> dict[str, Any]:
+def run_pipeline(spec: PipelineSpec, log: Any = print,
+                 on_tick: Callable[[Launcher, Probe], None] | None = None) -> dict[str, Any]:
     """Start everything, play the input (until it ends, or for ``duration`` s), return the Probe summary.
 
-    With ``duration`` the figures cover the frames tracked after the first ``warmup`` seconds."""
+    With ``duration`` the figures cover the frames tracked after the first ``warmup`` seconds. ``on_tick``
+    is called with the launcher and the probe every 0.2 s while the input plays (the soak run samples there)."""
     spec.out_dir.mkdir(parents=True, exist_ok=True)
     with Launcher(spec.out_dir / "logs", site=spec.site) as launcher:
         probe = Probe(launcher.endpoint, spec.site, spec.video, spec.video_fps, str(spec.calibration),
@@ -114,6 +116,8 @@ def run_pipeline(spec: PipelineSpec, log: Any = print) -> dict[str, Any]:
                     if launcher.procs[name].poll() is not None:
                         raise PdnavError(f"service {name} died (status {launcher.procs[name].returncode}); "
                                          f"see {launcher.log_dir / (name + '.log')}")
+                if on_tick is not None:
+                    on_tick(launcher, probe)
                 time.sleep(0.2)
             launcher.stop("ingest")
             if ingest.returncode not in (0, -15):

@@ -1,4 +1,4 @@
-"""``pdnav serve <service>``, ``pdnav run`` (the embedded demo) and ``pdnav bench pipeline``.
+"""``pdnav serve <service>``, ``pdnav run`` (the embedded demo), ``pdnav bench pipeline`` and ``pdnav bench soak``.
 
 Each ``serve`` command is one pipeline service as a process on Zenoh (see services/ and docs/WIRE_SCHEMA.md).
 """
@@ -132,6 +132,41 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _soak(args: argparse.Namespace) -> int:
+    import json
+    import tempfile
+    from pathlib import Path
+
+    from pdnav_core.paths import shared_path
+    from services.common import free_port
+    from services.pipeline import DEMO_DIR, PipelineSpec, run_pipeline
+    from services.soak import SoakMonitor, soak_report
+
+    source = args.input or str(shared_path("datasets", "mot15", "TUD-Stadtmitte"))
+    monitor = SoakMonitor(period=args.sample_period)
+    with tempfile.TemporaryDirectory(prefix="pdnav-soak-") as tmp:
+        spec = PipelineSpec(
+            input=source, out_dir=Path(tmp), calibration=DEMO_DIR / "tud_stadtmitte_calibration.yaml",
+            map_yaml=DEMO_DIR / "tud_stadtmitte_map.yaml", start=(2.0, 1.0, 0.0), goal=(18.0, 12.0),
+            pace="max", loop=True, max_in_flight=2, duration=args.minutes * 60.0, warmup=args.warmup,
+            site="soak", viewer=True, viewer_port=free_port(), viewer_page=True,
+        )
+        print(f"== soak: {args.minutes:g} min after {args.warmup:.0f} s warm-up, full rate, viewer + one page")
+        summary = run_pipeline(spec, on_tick=monitor)
+    report = soak_report(monitor.samples, args.warmup, args.window)
+    _print_summary(summary)
+    print(f"{'process':<12}{'warm MiB':>10}{'end MiB':>10}{'peak MiB':>10}{'growth %':>10}")
+    for name, m in report["memory"].items():
+        print(f"{name:<12}{m['rss_warm_mib']:>10}{m['rss_end_mib']!s:>10}{m['rss_peak_mib']:>10}"
+              f"{m['growth_pct']!s:>10}")
+    counters = {name: s["counters"] for name, s in summary["services"].items()}
+    line = {"bench": "soak", "input": Path(source).name, "minutes": args.minutes, "warmup_s": args.warmup,
+            "fps": round(summary.get("fps", 0.0), 2), "frames_tracked": summary["frames_tracked"],
+            "plans_received": summary["plans"], **report, "counters": counters}
+    print(json.dumps(line))
+    return 0
+
+
 def register_run_and_bench(groups: dict[str, argparse._SubParsersAction]) -> None:
     p = groups["top"].add_parser("run", help="the demo: router + five services on this machine, annotated video",
                                  description="Starts a Zenoh router in this process and the five services as "
@@ -172,3 +207,16 @@ def register_run_and_bench(groups: dict[str, argparse._SubParsersAction]) -> Non
     b.add_argument("--acf-model", default="default", help="ACF model (default: the shipped one)")
     b.add_argument("--verifier-model", default="default", help="verifier weights (default: the shipped ones)")
     b.set_defaults(func=_bench)
+
+    s = groups["bench"].add_parser("soak", help="whole pipeline for minutes at full rate: memory growth, errors, flow",
+                                   description="Runs the five services and the viewer (one page polling it) on a "
+                                               "looped sequence at full rate and reports, per service process, "
+                                               "resident memory after the warm-up and at the end, every counter, "
+                                               "and whether tracks and fresh plans flowed in every window.")
+    s.add_argument("--minutes", type=float, default=10.0, help="measured minutes after the warm-up (default: 10)")
+    s.add_argument("--warmup", type=float, default=60.0, help="seconds before memory is taken as warm (default: 60)")
+    s.add_argument("--window", type=float, default=30.0,
+                   help="seconds per flow window: each must see tracks and a fresh plan (default: 30)")
+    s.add_argument("--sample-period", type=float, default=5.0, help="seconds between samples (default: 5)")
+    s.add_argument("--input", help="MOT sequence or video (default: shared mot15/TUD-Stadtmitte)")
+    s.set_defaults(func=_soak)
