@@ -24,17 +24,49 @@ import cv2
 import msgpack
 import numpy as np
 
-from pdnav_core.errors import InputError
+from pdnav_core.errors import ConfigError, InputError
+from pdnav_core.io.jpeg import jpeg_header
 
 SCHEMA_VERSION = 1
 MAX_PAYLOAD_BYTES = 32 * 1024 * 1024
 """Largest accepted message (32 MiB: a 4K bgr8 frame fits; anything larger is rejected before unpacking)."""
+DEFAULT_MAX_PIXELS = 4096 * 2160
+"""Largest frame (width x height) decoded by default: DCI 4K, so UHD 3840x2160 cameras fit."""
+DEFAULT_MAX_BOXES = 500
+"""Most boxes accepted in one proposals or detections message by default (far above a crowded real frame)."""
 ENCODINGS = ("jpeg", "bgr8")
 _NAME_RE = re.compile(r"^[A-Za-z0-9_.\-]+$")
 
 
 class SchemaError(InputError):
-    """A message that does not follow the wire schema (size, framing, version, type, field or key)."""
+    """A message that does not follow the wire schema (size, framing, version, type, field or key).
+
+    ``reason`` is the error kind a service counts it under (stats ``errors``)."""
+
+    reason: str = "schema"
+
+
+class LimitError(SchemaError):
+    """A message over a configured bound, or whose image disagrees with its declared size; counted by ``reason``:
+    ``frame_too_large``, ``frame_size_mismatch``, ``too_many_boxes`` or ``box_outside``."""
+
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class Limits:
+    """The bounds a receiver enforces before any work: pixels of a frame, boxes of one message."""
+
+    max_pixels: int = DEFAULT_MAX_PIXELS
+    max_boxes: int = DEFAULT_MAX_BOXES
+
+    def __post_init__(self) -> None:
+        for name in ("max_pixels", "max_boxes"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ConfigError(f"limit {name} must be a positive integer, got {value!r}")
 
 
 def _meta(kind: str, unit: str, doc: str) -> dict[str, str]:
@@ -137,10 +169,44 @@ def _check_tracks(value: Any, where: str) -> list[Track]:
     return [Track.from_wire(item, f"{where}[{i}]") for i, item in enumerate(value)]
 
 
-def _check_frame(value: Any, where: str) -> Frame | None:
+def _check_frame(value: Any, where: str, limits: Limits) -> Frame | None:
     if value is None:
         return None
-    return Frame.from_wire(value, where)
+    return Frame.from_wire(value, where, limits)
+
+
+def _check_boxes(value: Any, where: str, limits: Limits) -> np.ndarray:
+    """An (n, 5) box array, refused before conversion when it has more than ``limits.max_boxes`` rows."""
+    if isinstance(value, (list, tuple, np.ndarray)) and len(value) > limits.max_boxes:
+        raise LimitError("too_many_boxes", f"{where}: {len(value)} boxes, more than the limit of {limits.max_boxes}")
+    return _check_matrix(value, where, 5)
+
+
+def check_pixels(width: int, height: int, max_pixels: int, where: str) -> None:
+    """LimitError ``frame_too_large`` when a ``width`` x ``height`` image has more than ``max_pixels`` pixels."""
+    if width * height > max_pixels:
+        raise LimitError("frame_too_large", f"{where}: image of {width}x{height} = {width * height} pixels exceeds "
+                                            f"the limit of {max_pixels} pixels")
+
+
+def clip_boxes(boxes: np.ndarray, width: int, height: int, where: str) -> np.ndarray:
+    """Boxes ``[x y w h score]`` (1-based) of a ``width`` x ``height`` image, clipped to the image grown by its
+    own size on every side (a partly visible person's box may reach past the edge; a reach beyond that is
+    nonsense); LimitError ``box_outside`` when a box has no pixel inside the image."""
+    if len(boxes) == 0:
+        return boxes
+    x0, y0 = boxes[:, 0], boxes[:, 1]
+    x1, y1 = x0 + boxes[:, 2], y0 + boxes[:, 3]
+    outside = (x0 >= width + 1) | (x1 <= 1) | (y0 >= height + 1) | (y1 <= 1)
+    if outside.any():
+        i = int(np.argmax(outside))
+        raise LimitError("box_outside", f"{where}[{i}]: box {boxes[i, :4].tolist()} lies entirely outside the "
+                                        f"{width}x{height} image ({int(outside.sum())} such boxes)")
+    out = boxes.copy()
+    for col, lo, hi, size in ((0, x0, x1, width), (1, y0, y1, height)):
+        lo, hi = np.clip(lo, 1 - size, 1 + 2 * size), np.clip(hi, 1 - size, 1 + 2 * size)
+        out[:, col], out[:, col + 2] = lo, hi - lo
+    return out
 
 
 _VALIDATORS = {
@@ -149,7 +215,6 @@ _VALIDATORS = {
     "int": _check_int,
     "float": _check_float,
     "bytes": _check_bytes,
-    "boxes": lambda v, w: _check_matrix(v, w, 5),
     "points": lambda v, w: _check_matrix(v, w, 2),
     "vector": _check_vector,
     "matrix3": lambda v, w: _check_matrix(v, w, 3, 3),
@@ -159,8 +224,15 @@ _VALIDATORS = {
     "int_map": _check_int_map,
     "latency": _check_latency,
     "tracks": _check_tracks,
-    "frame": _check_frame,
 }
+_LIMITED_VALIDATORS = {"boxes": _check_boxes, "frame": _check_frame}
+"""Validators of the kinds that ``Limits`` bound: called with the receiver's limits as a third argument."""
+
+
+def _validate(kind: str, value: Any, where: str, limits: Limits) -> Any:
+    if kind in _LIMITED_VALIDATORS:
+        return _LIMITED_VALIDATORS[kind](value, where, limits)
+    return _VALIDATORS[kind](value, where)
 
 
 def _to_wire(kind: str, value: Any) -> Any:
@@ -189,9 +261,11 @@ class Message:
         return {f.name: _to_wire(f.metadata["kind"], getattr(self, f.name)) for f in fields(self)}
 
     @classmethod
-    def from_wire(cls, obj: Any, where: str | None = None) -> Any:
-        """Validate a plain map and build the message; raises SchemaError naming the bad field."""
+    def from_wire(cls, obj: Any, where: str | None = None, limits: Limits | None = None) -> Any:
+        """Validate a plain map and build the message within ``limits`` (default ``Limits()``); raises
+        SchemaError naming the bad field (LimitError naming the bound)."""
         where = where or cls.TYPE
+        limits = limits or Limits()
         if not isinstance(obj, dict):
             raise SchemaError(f"{where}: expected a map, got {type(obj).__name__}")
         values: dict[str, Any] = {}
@@ -200,13 +274,17 @@ class Message:
                 if f.default is MISSING and f.default_factory is MISSING:
                     raise SchemaError(f"{where}: missing field {f.name!r}")
                 continue
-            values[f.name] = _VALIDATORS[f.metadata["kind"]](obj[f.name], f"{where}.{f.name}")
+            values[f.name] = _validate(f.metadata["kind"], obj[f.name], f"{where}.{f.name}", limits)
         msg = cls(**values)
         msg.validate()
+        msg.check_limits(limits, where)
         return msg
 
     def validate(self) -> None:
         """Cross-field checks beyond each field's type (overridden where needed)."""
+
+    def check_limits(self, limits: Limits, where: str) -> None:
+        """Checks and clipping of a received message against ``limits`` (overridden where needed)."""
 
     def encode(self) -> bytes:
         """The msgpack bytes of the message with its envelope (``v``, ``type``)."""
@@ -214,12 +292,12 @@ class Message:
         return msgpack.packb({"v": SCHEMA_VERSION, "type": self.TYPE, **self.to_wire()}, use_bin_type=True)
 
     @classmethod
-    def decode(cls, payload: bytes) -> Any:
-        """Parse and validate msgpack bytes as this message type (see ``decode_any``)."""
+    def decode(cls, payload: bytes, limits: Limits | None = None) -> Any:
+        """Parse and validate msgpack bytes as this message type within ``limits`` (see ``decode_any``)."""
         obj = _unpack(payload)
         if obj.get("type") != cls.TYPE:
             raise SchemaError(f"expected a {cls.TYPE!r} message, got type {obj.get('type')!r}")
-        return cls.from_wire({k: v for k, v in obj.items() if k not in ("v", "type")})
+        return cls.from_wire({k: v for k, v in obj.items() if k not in ("v", "type")}, limits=limits)
 
 
 def _unpack(payload: bytes) -> dict[str, Any]:
@@ -264,6 +342,9 @@ class Frame(Message):
                 f"got {len(self.data)}"
             )
 
+    def check_limits(self, limits: Limits, where: str) -> None:
+        check_pixels(self.width, self.height, limits.max_pixels, where)
+
     @classmethod
     def from_rgb(cls, camera: str, seq: int, stamp: float, rgb: np.ndarray, encoding: str = "jpeg",
                  quality: int = 90) -> Frame:
@@ -282,19 +363,26 @@ class Frame(Message):
             raise InputError(f"frame encoding: expected one of {ENCODINGS}, got {encoding!r}")
         return cls(camera, seq, stamp, rgb.shape[1], rgb.shape[0], encoding, data)
 
-    def rgb(self) -> np.ndarray:
-        """The image as RGB uint8 HxWx3; SchemaError for a corrupt JPEG or a size that disagrees."""
+    def rgb(self, max_pixels: int = DEFAULT_MAX_PIXELS) -> np.ndarray:
+        """The image as RGB uint8 HxWx3. Before decoding, LimitError when the declared size or the JPEG
+        header's exceeds ``max_pixels`` or the two differ; SchemaError for a corrupt JPEG."""
+        where = f"frame {self.camera}#{self.seq}"
+        check_pixels(self.width, self.height, max_pixels, where)
         if self.encoding == "bgr8":
             bgr = np.frombuffer(self.data, np.uint8).reshape(self.height, self.width, 3)
         else:
-            bgr = cv2.imdecode(np.frombuffer(self.data, np.uint8), cv2.IMREAD_COLOR)
+            try:
+                header = jpeg_header(self.data)
+            except InputError as exc:
+                raise SchemaError(f"{where}: corrupt JPEG ({len(self.data)} bytes): {exc}") from None
+            if (header.width, header.height) != (self.width, self.height):
+                raise LimitError("frame_size_mismatch", f"{where}: JPEG header says {header.width}x{header.height}, "
+                                                        f"message says {self.width}x{self.height}")
+            # EXIF orientation is ignored, so the decoded size is the header's
+            flags = cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION
+            bgr = cv2.imdecode(np.frombuffer(self.data, np.uint8), flags)
             if bgr is None:
-                raise SchemaError(f"frame {self.camera}#{self.seq}: corrupt JPEG ({len(self.data)} bytes)")
-            if bgr.shape[:2] != (self.height, self.width):
-                raise SchemaError(
-                    f"frame {self.camera}#{self.seq}: JPEG is {bgr.shape[1]}x{bgr.shape[0]}, "
-                    f"message says {self.width}x{self.height}"
-                )
+                raise SchemaError(f"{where}: corrupt JPEG ({len(self.data)} bytes)")
         return np.ascontiguousarray(bgr[:, :, ::-1])
 
 
@@ -357,6 +445,10 @@ class Proposals(Message):
                        "sequence numbers of this worker's share that it dropped since its last message", [])
     frame: Frame | None = _f("frame", "", "the source Frame message (map without envelope), or nil", None)
 
+    def check_limits(self, limits: Limits, where: str) -> None:
+        if self.frame is not None:
+            self.boxes = clip_boxes(self.boxes, self.frame.width, self.frame.height, f"{where}.boxes")
+
 
 @dataclass
 class Detections(Message):
@@ -373,6 +465,9 @@ class Detections(Message):
                            "ACF units (paper mode: the ACF score; fused: ACF score + w * CNN logit)")
     timing: dict = _f("float_map", "s", "time spent per stage so far", {})
     skipped: list = _f("int_list", "", "sequence numbers known dropped upstream since the last message (no wait)", [])
+
+    def check_limits(self, limits: Limits, where: str) -> None:
+        self.boxes = clip_boxes(self.boxes, self.width, self.height, f"{where}.boxes")
 
 
 @dataclass
@@ -458,13 +553,13 @@ MESSAGE_TYPES: dict[str, type[Message]] = {
 }
 
 
-def decode_any(payload: bytes) -> Message:
-    """Decode a message of whatever type its envelope names."""
+def decode_any(payload: bytes, limits: Limits | None = None) -> Message:
+    """Decode a message of whatever type its envelope names, within ``limits``."""
     obj = _unpack(payload)
     cls = MESSAGE_TYPES.get(obj.get("type"))  # type: ignore[arg-type]
     if cls is None:
         raise SchemaError(f"unknown message type {obj.get('type')!r}")
-    return cls.from_wire({k: v for k, v in obj.items() if k not in ("v", "type")})
+    return cls.from_wire({k: v for k, v in obj.items() if k not in ("v", "type")}, limits=limits)
 
 
 # ----------------------------------------------------------------------------------------------- keys

@@ -43,6 +43,10 @@ MODES = ("peer", "client", "router")
 STATS_PERIOD_S = 1.0
 LOG_EVERY = 100
 """After the first 10 errors of a kind, only every LOG_EVERY-th one is logged (all are counted)."""
+COUNTER_MAX = 2**63 - 1
+"""Stats counters saturate here (int64's largest value), so stats always encode, for int64 readers too."""
+LATENCY_MAX_S = 1e9
+"""Latency samples are clipped to +-this (s), so that a wild capture stamp cannot make a percentile infinite."""
 
 log = logging.getLogger("pdnav.services")
 
@@ -147,8 +151,16 @@ def default_instance() -> str:
 
 
 # -------------------------------------------------------------------------------------------------- stats
+def saturate(n: int) -> int:
+    """``n`` bounded to the range a stats counter may hold, 0..COUNTER_MAX."""
+    return min(max(int(n), 0), COUNTER_MAX)
+
+
 class Stats:
-    """Thread-safe counters, per-stage latencies (of the current period) and error counts of one service."""
+    """Thread-safe counters, per-stage latencies (of the current period) and error counts of one service.
+
+    Counters saturate at COUNTER_MAX and latencies are clipped to LATENCY_MAX_S (NaN is ignored), so a
+    snapshot always encodes whatever the input was."""
 
     COUNTERS = ("received", "processed", "published", "dropped", "errors")
 
@@ -163,17 +175,24 @@ class Stats:
 
     def count(self, name: str, n: int = 1) -> None:
         with self._lock:
-            self.counters[name] = self.counters.get(name, 0) + n
+            self.counters[name] = saturate(self.counters.get(name, 0) + n)
+
+    def set_totals(self, totals: dict[str, int]) -> None:
+        """Set counters from running totals kept elsewhere (e.g. a reorder buffer's drops); never lowers one."""
+        with self._lock:
+            for name, total in totals.items():
+                self.counters[name] = saturate(max(self.counters.get(name, 0), total))
 
     def latency(self, stage: str, seconds: float) -> None:
-        with self._lock:
-            self._latency[stage].append(seconds)
+        if seconds == seconds:  # not NaN
+            with self._lock:
+                self._latency[stage].append(min(max(seconds, -LATENCY_MAX_S), LATENCY_MAX_S))
 
     def error(self, kind: str) -> int:
         """Count one error of ``kind``; returns how many of that kind so far."""
         with self._lock:
-            self.counters["errors"] += 1
-            self.errors[kind] += 1
+            self.counters["errors"] = saturate(self.counters["errors"] + 1)
+            self.errors[kind] = saturate(self.errors[kind] + 1)
             return self.errors[kind]
 
     def snapshot(self, service: str, instance: str) -> ServiceStats:
@@ -206,24 +225,27 @@ class SeqGaps:
     A number is declared lost once the stream has gone ``patience`` owned numbers past it without it
     arriving (0 for an in-order input, where a gap is a loss at once; more when several upstream workers
     deliver out of order, so a late arrival is not mistaken for a loss). A number more than
-    ``RESTART_GAP`` below the highest seen is a restarted source: counting starts afresh."""
+    ``RESTART_GAP`` owned numbers below or above the highest seen is a restarted or renumbered source,
+    counted in ``restarts``: counting starts afresh (a wild number is never taken for billions of losses)."""
 
     stride: int = 1
     patience: int = 0
     high: dict[str, int] = field(default_factory=dict)
     pending: dict[str, set[int]] = field(default_factory=dict)
+    restarts: int = 0
     RESTART_GAP: ClassVar[int] = 1000
 
     def update(self, camera: str, seq: int) -> list[int]:
         """Record ``seq``; returns the owned numbers declared lost now, in order."""
         high = self.high.get(camera)
         pending = self.pending.setdefault(camera, set())
-        if high is None or seq < high - self.RESTART_GAP * self.stride:
+        if high is None or abs(seq - high) > self.RESTART_GAP * self.stride:
+            self.restarts += high is not None
             self.high[camera] = seq
             pending.clear()
             return []
         if seq > high:
-            pending.update(range(max(high + self.stride, seq - self.RESTART_GAP * self.stride), seq, self.stride))
+            pending.update(range(high + self.stride, seq, self.stride))
             self.high[camera] = high = seq
         else:
             pending.discard(seq)  # a late arrival, not a loss
@@ -304,7 +326,7 @@ class ServiceRuntime:
         try:
             fn(*args)
         except SchemaError as exc:
-            self.report("schema", exc)
+            self.report(exc.reason, exc)  # "schema", or the bound a LimitError names
         except PdnavError as exc:
             self.report(type(exc).__name__, exc)
         except Exception as exc:  # a bug: keep serving, but say so loudly

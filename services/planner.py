@@ -3,7 +3,9 @@
 Subscribes ``tracks`` (latest-wins), ``robot/pose`` and ``robot/goal`` (reliable). Every tick it asks the
 replan policy (pdnav_core.planning.ReplanPolicy) whether the current plan still holds and plans again
 when not, or at once when the goal changes; the current plan is also re-sent every second for late
-subscribers. Without a pose message the robot is assumed to stand at ``--start``.
+subscribers. Without a pose message the robot is assumed to stand at ``--start``. A goal or pose off the map
+(however far: 1e308 too) is answered once with status ``invalid_request``, which replaces the previous plan;
+tracks with absurd positions or speeds are counted by reason and left out (or kept as standing).
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from __future__ import annotations
 import argparse
 import threading
 import time
+from collections import Counter
 
 import numpy as np
 
@@ -26,6 +29,16 @@ def _floats(text: str, n: tuple[int, ...], what: str) -> tuple[float, ...]:
     if len(values) not in n or not all(np.isfinite(values)):
         raise ConfigError(f"{what}: expected {' or '.join(map(str, n))} finite numbers, got {text!r}")
     return values
+
+
+def track_problems(msg: Tracks) -> Counter:
+    """How many of ``msg``'s tracks the planner leaves out or slows down, by reason (see ``usable_person``)."""
+    from pdnav_core.planning.planner import usable_person
+    from pdnav_core.planning.social import Person
+
+    reasons = Counter(usable_person(Person(t.x, t.y, t.vx, t.vy, t.id))[1] for t in msg.tracks)
+    del reasons[""]
+    return reasons
 
 
 def add_args(p: argparse.ArgumentParser) -> None:
@@ -64,6 +77,9 @@ def serve(args: argparse.Namespace) -> int:
         msg = Tracks.decode(payload)
         with lock:
             state["tracks"] = msg
+        for reason, n in track_problems(msg).items():
+            what = "kept as standing" if reason == "track_too_fast" else "left out"
+            rt.report(reason, InputError(f"tracks {msg.camera}#{msg.seq}: {n} track(s) {what} ({reason})"))
 
     def on_pose(_key: str, payload: bytes) -> None:
         msg = RobotPose.decode(payload)
@@ -74,7 +90,7 @@ def serve(args: argparse.Namespace) -> int:
         msg = Goal.decode(payload)
         with lock:
             state["goal"], state["goal_changed"] = (msg.x, msg.y), True
-        rt.log.info("new goal (%.2f, %.2f)", msg.x, msg.y)
+        rt.log.info("new goal (%.6g, %.6g)", msg.x, msg.y)
 
     def tick() -> None:
         with lock:

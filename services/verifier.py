@@ -1,6 +1,8 @@
 """Verifier stage: the CNN rescores (and, by its threshold, filters) each frame's proposals in one batch.
 
 Subscribes ``cam/<camera>/proposals`` (latest-wins), publishes Detections on ``cam/<camera>/detections``.
+A message with more than ``--max-boxes`` boxes, a box entirely outside its frame or a frame over
+``--max-pixels`` is refused before any crop or decode (counted by reason).
 K verifier workers share a stream like proposal workers do (services.workers). Its ``dropped`` counter is
 exact when its input arrives in order (one proposal worker); with several proposal workers feeding it,
 the tracker's ``dropped`` is the exact end-to-end count.
@@ -15,7 +17,7 @@ import numpy as np
 
 from pdnav_core.schema import Detections, Proposals, SchemaError
 from services.common import ServiceRuntime, add_common_args
-from services.proposal import WARMUP_IMAGE
+from services.proposal import WARMUP_IMAGE, add_limit_args, limits_from_args
 from services.workers import Share, StageOutput, add_worker_args
 
 
@@ -31,6 +33,7 @@ def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, default=1,
                    help="CPU threads of the network, torch or ONNX Runtime (default: 1: the other stages need the "
                         "remaining cores)")
+    add_limit_args(p)
     add_worker_args(p)
     add_common_args(p)
 
@@ -42,6 +45,7 @@ def serve(args: argparse.Namespace) -> int:
 
     torch.set_num_threads(max(args.threads, 1))
     share = Share(args, patience=8)
+    limits = limits_from_args(args)
     verifier = load_verifier(args.model, mode=args.verifier_mode, threshold=args.threshold)
     if verifier.threshold is None and verifier.mode == "fused":
         # the fused score is (log-odds - c) / a, so P(pedestrian) = 0.5 at -c / a: the tracker gets decisions
@@ -54,13 +58,13 @@ def serve(args: argparse.Namespace) -> int:
 
     def on_proposals(key: str, payload: bytes) -> None:
         t0 = time.perf_counter()
-        props = Proposals.decode(payload)
+        props = Proposals.decode(payload, limits)
         skipped = share.take(rt, key, props, known=props.skipped)
         if skipped is None:
             return
         if props.frame is None:
             raise SchemaError(f"proposals {props.camera}#{props.seq}: no frame attached, cannot verify")
-        rgb = props.frame.rgb()
+        rgb = props.frame.rgb(limits.max_pixels)
         t1 = time.perf_counter()
         boxes = verifier.verify(rgb, props.boxes)
         t2 = time.perf_counter()

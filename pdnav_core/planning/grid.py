@@ -183,9 +183,10 @@ class OccupancyGrid:
         )
 
     def contains(self, x: float, y: float) -> bool:
-        """Whether the world point lies on the map."""
-        iy, ix = self.world_to_cell(x, y)
-        return 0 <= iy < self.shape[0] and 0 <= ix < self.shape[1]
+        """Whether the world point lies on the map (False, not an overflow, for a huge or non-finite one)."""
+        fx = (x - self.origin[0]) / self.resolution
+        fy = (y - self.origin[1]) / self.resolution
+        return bool(0 <= fy < self.shape[0] and 0 <= fx < self.shape[1])
 
     def obstacle_distance(self) -> np.ndarray:
         """Euclidean distance in metres from every cell centre to the nearest obstacle cell (0 inside one)."""

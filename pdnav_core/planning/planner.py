@@ -19,6 +19,10 @@ from pdnav_core.planning.social import Person, SocialParams, mark_disk, add_pers
 log = logging.getLogger(__name__)
 
 Status = Literal["ok", "no_path", "goal_blocked"]
+MAX_COORD_M = 1e7
+"""Tracks farther from the map origin than this [m] are rejected (any map, UTM coordinates included, is nearer)."""
+MAX_SPEED_MPS = 50.0
+"""A track faster than this [m/s] is no walking person: the planner keeps it where it is, as standing."""
 
 
 @dataclass(frozen=True)
@@ -69,20 +73,34 @@ def _check_point(grid: OccupancyGrid, blocked: np.ndarray, name: str, x: float, 
     if not grid.contains(x, y):
         w, h = grid.size_m
         ox, oy = grid.origin
-        raise InputError(f"{name} ({x:.2f}, {y:.2f}) is outside the map [{ox}, {ox + w}] x [{oy}, {oy + h}] m")
+        raise InputError(f"{name} ({x:.6g}, {y:.6g}) is outside the map [{ox}, {ox + w}] x [{oy}, {oy + h}] m")
     cell = grid.world_to_cell(x, y)
     if blocked[cell]:
-        raise InputError(f"{name} ({x:.2f}, {y:.2f}) is inside an obstacle (or within the robot radius of one)")
+        raise InputError(f"{name} ({x:.6g}, {y:.6g}) is inside an obstacle (or within the robot radius of one)")
     return cell
 
 
+def usable_person(person: object) -> tuple[Person | None, str]:
+    """``person`` as the planner uses it, and why it was changed: ``(None, reason)`` for a track that is not a
+    finite Person or lies farther than MAX_COORD_M from the origin; ``(standing copy, "track_too_fast")`` for one
+    faster than MAX_SPEED_MPS (still an obstacle where it is); ``(person, "")`` otherwise."""
+    if not isinstance(person, Person) or not person.is_finite():
+        return None, "track_not_finite"
+    if max(abs(float(person.x)), abs(float(person.y))) > MAX_COORD_M:
+        return None, "track_out_of_bounds"
+    if person.speed > MAX_SPEED_MPS:
+        return Person(person.x, person.y, 0.0, 0.0, person.id), "track_too_fast"
+    return person, ""
+
+
 def split_valid_people(people: Iterable[Person]) -> tuple[list[Person], int]:
-    """The people with finite position and velocity, and how many were rejected (logged)."""
+    """The people the planner uses (see :func:`usable_person`) and how many were rejected (logged)."""
     people = list(people)
-    valid = [p for p in people if isinstance(p, Person) and p.is_finite()]
+    checked = [usable_person(p) for p in people]
+    valid = [p for p, _ in checked if p is not None]
     rejected = len(people) - len(valid)
     if rejected:
-        log.warning("rejected %d track(s) with non-finite position/velocity or of the wrong type", rejected)
+        log.warning("rejected %d track(s) with non-finite or absurd position/velocity, or of the wrong type", rejected)
     return valid, rejected
 
 

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pdnav_core.planning.planner import PlanResult, split_valid_people
+from pdnav_core.planning.planner import MAX_COORD_M, PlanResult, split_valid_people
 from pdnav_core.planning.social import Person
 
 
@@ -76,6 +76,8 @@ class ReplanPolicy:
         if age >= p.max_age_s:
             return True, "plan too old"
         robot = np.array([[float(pose[0]), float(pose[1])]])
+        if not np.all(np.abs(robot) <= MAX_COORD_M):  # the planner will answer invalid_request
+            return True, "robot pose far off the map"
         to_robot = segment_distances(robot, plan.waypoints)[0]
         if to_robot.min() > p.deviation_m:
             return True, "robot deviated from the path"

@@ -8,7 +8,8 @@ Modes (``verify``):
   (ACF units); proposals below ``threshold`` are dropped (default: none, the full ranking is kept, as ACF alone
   keeps everything above its cascade threshold).
 
-All crops of a frame go through the network as one batch, on one of two backends:
+All crops of a frame go through the network in batches of at most ``MAX_BATCH`` (one batch for a usual frame;
+the cap bounds the network's activation memory whatever the number of proposals), on one of two backends:
 
 * ``int8``: the weights' ``.int8.onnx`` export in ONNX Runtime (:mod:`pdnav_core.verifier.runtime`), the fastest;
 * ``torch``: the network traced with TorchScript and frozen (``torch.jit.freeze`` folds batch-norm into the
@@ -41,6 +42,8 @@ MODES = ("paper", "fused")
 BACKENDS = ("auto", "int8", "torch")
 PAPER_THRESHOLD = 40.0
 DEFAULT_WEIGHTS = "verifier_default.pt"
+MAX_BATCH = 64
+"""Most crops per network call (a real frame has fewer proposals; more go through in several calls)."""
 
 
 class Verifier:
@@ -84,6 +87,10 @@ class Verifier:
         if len(boxes) == 0:
             return np.empty(0, np.float32)
         crops = crop_proposals(rgb, boxes, INPUT_SIZE, self.context)
+        return np.concatenate([self._batch_logits(crops[i:i + MAX_BATCH]) for i in range(0, len(crops), MAX_BATCH)])
+
+    def _batch_logits(self, crops: np.ndarray) -> np.ndarray:
+        """Logits of (n, 64, 64, 3) uint8 crops in one network call."""
         self.calls += 1
         if self._runner is not None:
             return self._runner(crops.transpose(0, 3, 1, 2))  # the runner makes it contiguous float32
