@@ -4,6 +4,12 @@ and publish each image as a Frame on ``cam/<camera>/frame``, and the camera's ca
 
 Frames are numbered 0, 1, 2, ... per capture (a looped source keeps counting), time-stamped at capture,
 and published with BLOCK congestion control, so any frame lost later shows up as a sequence gap.
+
+A file source that cannot be opened is an error (exit status 2); one that ends normally exits 0. A live
+source (device index, rtsp://, http://) is reopened with exponential backoff whenever it cannot be opened
+or stops delivering (``--reconnect-*``): each failure is counted as error ``source_open`` or
+``source_lost``, each reopen as counter ``reconnects``; after ``--reconnect-tries`` consecutive failed
+attempts ingest gives up with exit status 2, so a supervisor that restarts on failure restarts it.
 """
 
 from __future__ import annotations
@@ -20,9 +26,9 @@ import numpy as np
 
 from pdnav_core.errors import ConfigError, DataNotFoundError, InputError
 from pdnav_core.io.frames import frame_files, read_image
+from pdnav_core.io.live import Backoff, SourceGaveUp, reconnecting
 from pdnav_core.schema import ENCODINGS, CameraInfo, Frame, Tracks
 from services.common import ServiceRuntime, add_common_args, token_exists
-
 
 
 def add_args(p: argparse.ArgumentParser) -> None:
@@ -47,6 +53,15 @@ def add_args(p: argparse.ArgumentParser) -> None:
                    help="comma-separated services (e.g. proposal,verifier,tracker) whose liveliness tokens must "
                         "be present before the first frame (default: none)")
     p.add_argument("--wait-timeout", type=float, default=60.0, help="seconds to wait for --wait-for (default: 60)")
+    g = p.add_argument_group("live sources (device, rtsp://, http://)")
+    g.add_argument("--reconnect-delay", type=float, default=0.5, metavar="S",
+                   help="seconds before the first reopen after a failure; doubles per failed attempt (default: 0.5)")
+    g.add_argument("--reconnect-max-delay", type=float, default=10.0, metavar="S",
+                   help="longest wait between reopen attempts (default: 10)")
+    g.add_argument("--reconnect-tries", type=int, default=0, metavar="N",
+                   help="give up (exit status 2) after N consecutive failed open attempts; 0 = never (default: 0)")
+    g.add_argument("--source-timeout", type=float, default=5.0, metavar="S",
+                   help="streams: seconds allowed to open and for each read before it counts as lost (default: 5)")
     add_common_args(p)
 
 
@@ -57,8 +72,8 @@ def open_source(spec: str, raw_jpeg: bool = False) -> tuple[Iterator[Any], float
     Each image is an RGB uint8 array, an InputError naming an unreadable file (counted, skipped), or
     (JPEG bytes, width, height): with ``raw_jpeg`` the JPEG files of a MOTChallenge sequence are passed on
     untouched, without decoding and re-encoding (its seqinfo.ini gives their size)."""
-    if spec.isdigit() or "://" in spec:
-        return _capture(spec if "://" in spec else int(spec)), None, False
+    if is_live(spec):
+        return _capture(live_source(spec)), None, False
     path = Path(spec)
     if path.is_dir():
         files = frame_files(path)
@@ -74,10 +89,14 @@ def open_source(spec: str, raw_jpeg: bool = False) -> tuple[Iterator[Any], float
         return _images(files), seq.getfloat("frameRate"), True
     if path.is_file():
         cap = cv2.VideoCapture(str(path))
-        if not cap.isOpened():
-            raise DataNotFoundError(f"OpenCV cannot open video {path}")
-        fps = cap.get(cv2.CAP_PROP_FPS) or None
-        cap.release()
+        try:
+            if not cap.isOpened():
+                raise DataNotFoundError(f"OpenCV cannot open video {path}")
+            if not cap.read()[0]:
+                raise InputError(f"video {path} has no decodable frames")
+            fps = cap.get(cv2.CAP_PROP_FPS) or None
+        finally:
+            cap.release()
         return _capture(str(path)), fps, True
     raise DataNotFoundError(f"input not found: {spec} (expected a video, a folder, a device index or a URL)")
 
@@ -90,9 +109,27 @@ def _images(files: list[Path]) -> Iterator[np.ndarray | InputError]:
             yield exc
 
 
-def _capture(source: str | int) -> Iterator[np.ndarray]:
-    """Frames of a video file, camera device or stream URL (OpenCV), until it ends."""
-    cap = cv2.VideoCapture(source)
+def is_live(spec: str) -> bool:
+    """Whether an --input value is a live source: a camera device index or a stream URL."""
+    return spec.isdigit() or "://" in spec
+
+
+def live_source(spec: str) -> str | int:
+    """The OpenCV source of a live --input value: the device index as an int, else the URL."""
+    return int(spec) if spec.isdigit() else spec
+
+
+def _capture(source: str | int, timeout: float = 0.0) -> Iterator[np.ndarray]:
+    """Frames of a video file, camera device or stream URL (OpenCV), until it ends.
+
+    With ``timeout`` (seconds) a URL is opened with FFmpeg bounding the open and each read, so a stalled
+    stream ends (and is reopened) instead of blocking ingest for good."""
+    if timeout and isinstance(source, str):
+        ms = max(1, round(timeout * 1000))
+        cap = cv2.VideoCapture(source, cv2.CAP_FFMPEG,
+                               [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, ms, cv2.CAP_PROP_READ_TIMEOUT_MSEC, ms])
+    else:
+        cap = cv2.VideoCapture(source)
     if not cap.isOpened():
         raise DataNotFoundError(f"OpenCV cannot open {source!r}")
     try:
@@ -128,14 +165,43 @@ def wait_for_services(rt: ServiceRuntime, services: list[str], timeout: float) -
             time.sleep(0.2)
 
 
+def backoff(args: argparse.Namespace) -> Backoff:
+    """The reconnect backoff of the --reconnect-* options (ConfigError naming them when invalid)."""
+    if args.reconnect_tries < 0:
+        raise ConfigError(f"--reconnect-tries must be >= 0 (0 = never give up), got {args.reconnect_tries}")
+    if not args.source_timeout > 0:
+        raise ConfigError(f"--source-timeout must be > 0, got {args.source_timeout}")
+    try:
+        return Backoff(args.reconnect_delay, 2.0, args.reconnect_max_delay)
+    except InputError as exc:
+        raise ConfigError(f"--reconnect-delay/--reconnect-max-delay: {exc}") from None
+
+
+def live_frames(rt: ServiceRuntime, args: argparse.Namespace, policy: Backoff) -> Iterator[np.ndarray]:
+    """Frames of the live --input, reopened with ``policy`` on failure; every failure and reopen counted."""
+    source = live_source(args.input)
+
+    def retrying(delay: float) -> None:
+        rt.stats.count("reconnects")
+        rt.log.info("reopening %s in %.1f s", args.input, delay)
+
+    return reconnecting(lambda: _capture(source, args.source_timeout), f"source {args.input}", wait=rt.stop.wait,
+                        report=rt.report, retrying=retrying, backoff=policy, max_tries=args.reconnect_tries)
+
+
 # -------------------------------------------------------------------------------------------------- serve
 def serve(args: argparse.Namespace) -> int:
     if not 1 <= args.jpeg_quality <= 100:
         raise ConfigError(f"--jpeg-quality must be 1-100, got {args.jpeg_quality}")
+    policy = backoff(args)
     info = camera_info(args.calibration, args.camera, args.calibration_camera) if args.calibration else None
     raw_jpeg = args.encoding == "jpeg"
-    images, source_fps, loopable = open_source(args.input, raw_jpeg)
+    source_fps, loopable = None, False
+    if not is_live(args.input):
+        images, source_fps, loopable = open_source(args.input, raw_jpeg)
     rt = ServiceRuntime("ingest", args)
+    if is_live(args.input):
+        images = live_frames(rt, args, policy)
     frame_pub = rt.data_publisher(rt.keys.cam(args.camera, "frame"))
     info_pub = rt.control_publisher(rt.keys.cam(args.camera, "info"))
     if info is not None:
@@ -144,7 +210,8 @@ def serve(args: argparse.Namespace) -> int:
     if args.wait_for:
         wait_for_services(rt, [s for s in args.wait_for.split(",") if s], args.wait_timeout)
     period = 0.0 if args.pace == "max" else 1.0 / (args.fps or source_fps or 25.0)
-    state = {"seq": 0, "done": False, "images": images, "next": time.time(), "tracked": -1, "since": time.time()}
+    state = {"seq": 0, "done": False, "images": images, "next": time.time(), "tracked": -1, "since": time.time(),
+             "failed": None}
     progress = threading.Event()
     if args.max_in_flight:
         def on_tracks(_key: str, payload: bytes) -> None:
@@ -165,6 +232,9 @@ def serve(args: argparse.Namespace) -> int:
                 return
             state["images"] = open_source(args.input, raw_jpeg)[0]
             rgb = next(state["images"])
+        except SourceGaveUp as exc:
+            state["failed"], state["done"] = exc, True
+            return
         if isinstance(rgb, InputError):
             state["seq"] += 1  # the frame is lost: its number stays a gap, so downstream counts it dropped
             raise rgb
@@ -202,4 +272,7 @@ def serve(args: argparse.Namespace) -> int:
 
     rt.log.info("ingest %s -> %s (%s pacing, %s fps)", args.input, rt.keys.cam(args.camera, "frame"), args.pace,
                 "max" if not period else f"{1 / period:.1f}")
-    return rt.run(until=step, poll=0.0)
+    status = rt.run(until=step, poll=0.0)
+    if state["failed"] is not None:
+        raise state["failed"]  # after the runtime closed: final stats are out; exit status 2
+    return status

@@ -1,17 +1,26 @@
 """Starts a local pipeline: a Zenoh router inside this process and services as separate processes.
 
-Used by ``pdnav run``, ``pdnav bench pipeline`` and the tests. Each service is ``python -m
-pdnav_core.cli.main serve <service> ...`` in its own process (a fresh interpreter, so no Zenoh state is
+Used by ``pdnav run``, ``pdnav bench pipeline`` and the tests. Each service is ``python -m services.launch
+<launcher pid> serve <service> ...`` in its own process (a fresh interpreter, so no Zenoh state is
 inherited), connected in client mode to the router on ``tcp/127.0.0.1:<port>``; its log goes to
 ``<log_dir>/<name>.log``.
+
+Services die with the launcher however it dies (kill -9, a crash, the OOM killer): each child runs a
+parent watchdog (:func:`watch_parent`) that stops it once its parent process is gone. Chosen over Linux's
+PR_SET_PDEATHSIG because that signal fires when the *thread* that started the child ends, so a Launcher
+used from a short-lived thread would kill its own services, and it exists on Linux only; ``getppid()``
+belongs to the process and is portable, and the watchdog stops the service with SIGTERM, so it shuts down
+cleanly (final stats, a recorder closes its file) before a hard exit after :data:`EXIT_GRACE_S`.
 """
 
 from __future__ import annotations
 
+import logging
 import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -19,6 +28,11 @@ from typing import Any
 from pdnav_core.errors import PdnavError
 from pdnav_core.schema import Keys
 from services.common import free_port, open_router, token_exists
+
+PARENT_POLL_S = 0.25
+"""How often a service started by a Launcher checks that the launcher is still its parent."""
+EXIT_GRACE_S = 5.0
+"""Seconds a service whose launcher died gets to shut down cleanly after SIGTERM before it exits hard."""
 
 
 class Launcher:
@@ -42,8 +56,8 @@ class Launcher:
 
     def command(self, service: str, name: str, args: list[str]) -> list[str]:
         """The command line of one service instance connected to this router."""
-        return [sys.executable, "-m", "pdnav_core.cli.main", "serve", service, *args, "--mode", "client",
-                "--connect", self.endpoint, "--site", self.keys.site, "--instance", name]
+        return [sys.executable, "-m", "services.launch", str(os.getpid()), "serve", service, *args,
+                "--mode", "client", "--connect", self.endpoint, "--site", self.keys.site, "--instance", name]
 
     def start(self, service: str, args: list[str], name: str | None = None,
               env: dict[str, str] | None = None) -> subprocess.Popen:
@@ -96,3 +110,36 @@ class Launcher:
         for name in self.procs:
             self.stop(name)
         self.session.close()
+
+
+# ------------------------------------------------------------------------------------------ child side
+def watch_parent(parent: int, poll: float = PARENT_POLL_S, grace: float = EXIT_GRACE_S) -> threading.Thread:
+    """Start a daemon thread that sends SIGTERM to this process once ``parent`` is no longer its parent
+    (it died: the child was re-parented), then exits hard with status 1 if still alive ``grace`` s later."""
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(poll)
+        logging.getLogger("pdnav.launch").warning("launcher (pid %d) is gone: stopping", parent)
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(grace)
+        os._exit(1)
+
+    thread = threading.Thread(target=watch, name="parent-watchdog", daemon=True)
+    thread.start()
+    return thread
+
+
+def child_main(argv: list[str]) -> int:
+    """``python -m services.launch PARENT_PID ARGS...``: ``pdnav ARGS...`` that dies with process PARENT_PID."""
+    parent = int(argv[0])
+    if os.getppid() != parent:
+        return 1  # the launcher died before this process got going
+    watch_parent(parent)
+    from pdnav_core.cli.main import main
+
+    return main(argv[1:])
+
+
+if __name__ == "__main__":
+    sys.exit(child_main(sys.argv[1:]))
