@@ -16,6 +16,10 @@ one, so a slow browser sees fewer frames and never holds the pipeline back; on t
 through small latest-wins rings, and their JPEG is never decoded or re-encoded. Each camera shows the newest
 frame whose tracks (else detections) have arrived, so boxes and ids match the picture. Bound to 127.0.0.1
 unless ``--host`` says otherwise.
+
+What a hostile publisher or page can make it hold is bounded: cameras (``--max-cameras``, the one heard of
+longest ago evicted), frame bytes (``--frame-memory``), service rows (MAX_SERVICE_ROWS); the HTTP side
+(services/viewer_http.py) checks ``Host``, times idle connections out, caps them and refuses bad queries.
 """
 
 from __future__ import annotations
@@ -26,23 +30,22 @@ import threading
 import time
 from collections import OrderedDict, deque
 from dataclasses import dataclass, field
-from http import HTTPStatus
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
-from typing import Any
-from urllib.parse import parse_qs, urlsplit
+from typing import Any, Callable
 
 import numpy as np
 
 from pdnav_core.errors import ConfigError
-from pdnav_core.paths import PACKAGE_DIR
-from pdnav_core.schema import (CameraInfo, Detections, Frame, Goal, Keys, Plan, RobotPose, SchemaError, ServiceStats,
-                               Tracks, check_camera_key)
+from pdnav_core.schema import (CameraInfo, Detections, Frame, Goal, Keys, LimitError, Plan, RobotPose, SchemaError,
+                               ServiceStats, Tracks, check_camera_key)
+from services.viewer_http import DEFAULT_IDLE_TIMEOUT_S, DEFAULT_MAX_CONNECTIONS, HttpHooks, HttpPolicy, start_http
 
-STATIC_DIR = PACKAGE_DIR / "data" / "viewer"
-STATIC_TYPES = {".html": "text/html; charset=utf-8", ".js": "text/javascript; charset=utf-8",
-                ".css": "text/css; charset=utf-8"}
 HELD_FRAMES = 48
 """Frames kept per camera (about 2 s at 25 fps), so the frame that the newest tracks belong to is still there."""
+DEFAULT_MAX_CAMERAS = 16
+DEFAULT_FRAME_MEMORY_MB = 256
+MAX_SERVICE_ROWS = 128
+"""(service, instance) rows of stats and of liveliness kept; beyond it the one heard of longest ago goes (a
+restarted service comes back under a new instance id, so old rows would otherwise pile up)."""
 STALE_STATS_S = 3.0
 """A service whose last stats are older than this is shown as stale."""
 
@@ -53,6 +56,24 @@ def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--port", type=int, default=8765, help="HTTP port (default: 8765; 0 = any free port)")
     p.add_argument("--host", default="127.0.0.1",
                    help="address to bind; 0.0.0.0 exposes the page to the network (default: 127.0.0.1)")
+    p.add_argument("--allow-host", action="append", default=[], metavar="NAME",
+                   help="also answer requests whose Host header names NAME (repeatable; '*' = any Host, which "
+                        "lets a DNS-rebinding web page read the viewer). Always answered: the --host name or "
+                        "address; bound to loopback also localhost, 127.0.0.1, ::1; bound to 0.0.0.0 or :: "
+                        "those, this machine's host names and any IP address. Others get 403 (default: none)")
+    p.add_argument("--idle-timeout", type=float, default=DEFAULT_IDLE_TIMEOUT_S,
+                   help="seconds an HTTP connection may send nothing (or stall mid-request) before it is "
+                        f"closed (default: {DEFAULT_IDLE_TIMEOUT_S:g})")
+    p.add_argument("--max-connections", type=int, default=DEFAULT_MAX_CONNECTIONS,
+                   help="HTTP connections served at once (a thread each); one more is answered 503 "
+                        f"(default: {DEFAULT_MAX_CONNECTIONS})")
+    p.add_argument("--max-cameras", type=int, default=DEFAULT_MAX_CAMERAS,
+                   help="cameras held at once; a new camera name past it evicts the camera heard of longest "
+                        f"ago, counted as cameras_evicted (default: {DEFAULT_MAX_CAMERAS})")
+    p.add_argument("--frame-memory", type=float, default=DEFAULT_FRAME_MEMORY_MB, metavar="MIB",
+                   help="MiB of frame bytes held over all cameras; past it the oldest frames of the camera "
+                        "holding most go (frames_evicted), and a frame larger than --frame-memory / "
+                        f"--max-cameras is refused (frame_memory) (default: {DEFAULT_FRAME_MEMORY_MB})")
     p.add_argument("--map", help="ROS map_server YAML of the floor map to draw under the tracks (default: none, "
                                  "a 1 m grid around what is shown)")
     p.add_argument("--calibration", help="calibration file to place track ids in the camera images "
@@ -64,6 +85,25 @@ def add_args(p: argparse.ArgumentParser) -> None:
 
 
 # ----------------------------------------------------------------------------------------------- state
+@dataclass(frozen=True)
+class ViewerLimits:
+    """Bounds on what the viewer holds: cameras, and bytes of frames over all of them."""
+
+    max_cameras: int = DEFAULT_MAX_CAMERAS
+    frame_memory: int = DEFAULT_FRAME_MEMORY_MB * 2**20
+
+    def __post_init__(self) -> None:
+        if self.max_cameras < 1:
+            raise ConfigError(f"viewer max cameras must be >= 1, got {self.max_cameras}")
+        if self.frame_memory < self.max_cameras:
+            raise ConfigError(f"viewer frame memory must be at least a byte per camera, got {self.frame_memory}")
+
+    @property
+    def camera_share(self) -> int:
+        """The largest frame held: with every frame at most this, each camera can keep its newest one."""
+        return self.frame_memory // self.max_cameras
+
+
 @dataclass
 class HeldFrame:
     """A frame's metadata and its image bytes as published (not decoded)."""
@@ -85,6 +125,7 @@ class CameraView:
     tracks: OrderedDict[int, Tracks] = field(default_factory=OrderedDict)
     arrivals: deque = field(default_factory=lambda: deque(maxlen=50))
     calibration: Any = None
+    frame_bytes: int = 0
 
     @staticmethod
     def _hold(store: OrderedDict, seq: int, item: Any) -> None:
@@ -92,6 +133,30 @@ class CameraView:
         store.move_to_end(seq)
         while len(store) > HELD_FRAMES:
             store.popitem(last=False)
+
+    def add_frame(self, held: HeldFrame) -> int:
+        """Hold ``held`` (the oldest beyond HELD_FRAMES goes); returns the change in frame bytes."""
+        before = self.frame_bytes
+        old = self.frames.pop(held.seq, None)
+        if old is not None:
+            self.frame_bytes -= len(old.data)
+        self.frames[held.seq] = held
+        self.frame_bytes += len(held.data)
+        while len(self.frames) > HELD_FRAMES:
+            self.drop_oldest_frame()
+        return self.frame_bytes - before
+
+    def drop_oldest_frame(self) -> int:
+        """Forget the oldest held frame; returns its bytes."""
+        size = len(self.frames.popitem(last=False)[1].data)
+        self.frame_bytes -= size
+        return size
+
+    def clear_frames(self) -> int:
+        """Forget every held frame; returns their bytes."""
+        size, self.frame_bytes = self.frame_bytes, 0
+        self.frames.clear()
+        return size
 
     def display_seq(self) -> int | None:
         """The newest held frame with tracks, else with detections, else the newest frame."""
@@ -113,38 +178,77 @@ def _track_json(t: Any) -> dict[str, Any]:
 
 
 class ViewerState:
-    """The latest of everything the page shows, fed by the Zenoh handlers (thread-safe, no Zenoh in it)."""
+    """The latest of everything the page shows, fed by the Zenoh handlers (thread-safe, no Zenoh in it).
+
+    Memory is bounded by ``limits``: past ``max_cameras`` a new camera evicts the one heard of longest ago;
+    past ``frame_memory`` bytes of frames the oldest frames of the camera holding most go; a frame larger
+    than a camera's share is refused (LimitError ``frame_memory``). Evictions are counted through ``count``
+    (``cameras_evicted``, ``frames_evicted``, ``services_evicted``)."""
 
     def __init__(self, keys: Keys, floor_map: dict[str, Any] | None = None,
-                 calibrations: dict[str, Any] | None = None) -> None:
+                 calibrations: dict[str, Any] | None = None, limits: ViewerLimits | None = None,
+                 count: Callable[[str], Any] | None = None) -> None:
         self.keys = keys
         self.floor_map = floor_map
+        self.limits = limits or ViewerLimits()
+        self._count = count or (lambda _name: None)
         self.lock = threading.Lock()
-        self.cameras: dict[str, CameraView] = {}
+        self.cameras: OrderedDict[str, CameraView] = OrderedDict()  # least recently heard of first
+        self.frame_bytes_held = 0
         self.fixed_calibrations = dict(calibrations or {})
         self.tracks: Tracks | None = None
         self.plan: Plan | None = None
         self.pose: RobotPose | None = None
         self.goal: Goal | None = None
-        self.stats: dict[tuple[str, str], tuple[float, ServiceStats]] = {}
-        self.alive: set[tuple[str, str]] = set()
+        self.stats: OrderedDict[tuple[str, str], tuple[float, ServiceStats]] = OrderedDict()
+        self.alive: OrderedDict[tuple[str, str], None] = OrderedDict()
 
     def _camera(self, name: str) -> CameraView:
+        """The view of camera ``name``, now the most recently heard of (created, evicting past the cap)."""
         cam = self.cameras.get(name)
-        if cam is None:
-            cam = self.cameras[name] = CameraView(calibration=self.fixed_calibrations.get(name))
+        if cam is not None:
+            self.cameras.move_to_end(name)
+            return cam
+        if len(self.cameras) >= self.limits.max_cameras:
+            _, gone = self.cameras.popitem(last=False)
+            self.frame_bytes_held -= gone.frame_bytes
+            self._count("cameras_evicted")
+        cam = self.cameras[name] = CameraView(calibration=self.fixed_calibrations.get(name))
         return cam
+
+    def _trim_frames(self) -> None:
+        """Drop the oldest frames of the camera holding most until the frames fit ``frame_memory``.
+
+        No camera loses its newest frame: over the budget, with every frame at most a camera's share, the
+        camera holding most holds more than one share, so more than one frame."""
+        while self.frame_bytes_held > self.limits.frame_memory:
+            fullest = max(self.cameras.values(), key=lambda c: c.frame_bytes)
+            self.frame_bytes_held -= fullest.drop_oldest_frame()
+            self._count("frames_evicted")
+
+    def _service_row(self, store: OrderedDict, key: tuple[str, str], value: Any) -> None:
+        """Put ``key`` last in ``store``, dropping the row heard of longest ago past MAX_SERVICE_ROWS."""
+        store[key] = value
+        store.move_to_end(key)
+        if len(store) > MAX_SERVICE_ROWS:
+            store.popitem(last=False)
+            self._count("services_evicted")
 
     # -- handlers
     def on_frame(self, key: str, payload: bytes) -> None:
         frame = Frame.decode(payload)
         check_camera_key(self.keys, key, frame)
+        share = self.limits.camera_share
+        if len(frame.data) > share:
+            raise LimitError("frame_memory", f"frame {frame.camera}#{frame.seq}: {len(frame.data)} bytes exceed "
+                                             f"the viewer's {share} bytes per camera (--frame-memory / --max-cameras)")
         held = HeldFrame(frame.seq, frame.stamp, frame.width, frame.height, frame.encoding, frame.data)
         with self.lock:
             cam = self._camera(frame.camera)
             if cam.frames and frame.seq < next(reversed(cam.frames)):
-                cam.frames.clear()  # a restarted source: its numbers start again
-            CameraView._hold(cam.frames, frame.seq, held)
+                self.frame_bytes_held -= cam.clear_frames()  # a restarted source: its numbers start again
+            self.frame_bytes_held += cam.add_frame(held)
+            self._trim_frames()
             cam.arrivals.append(time.time())
 
     def on_info(self, key: str, payload: bytes) -> None:
@@ -186,7 +290,7 @@ class ViewerState:
     def on_stats(self, _key: str, payload: bytes) -> None:
         msg = ServiceStats.decode(payload)
         with self.lock:
-            self.stats[(msg.service, msg.instance)] = (time.time(), msg)
+            self._service_row(self.stats, (msg.service, msg.instance), (time.time(), msg))
 
     def on_alive(self, key: str, present: bool) -> None:
         """A liveliness token appeared (``present``) or went away on ``alive/<service>/<instance>``."""
@@ -195,7 +299,10 @@ class ViewerState:
         if len(parts) != 2:
             raise SchemaError(f"liveliness key {key!r} is not {head}<service>/<instance>")
         with self.lock:
-            (self.alive.add if present else self.alive.discard)((parts[0], parts[1]))
+            if present:
+                self._service_row(self.alive, (parts[0], parts[1]), None)
+            else:
+                self.alive.pop((parts[0], parts[1]), None)
 
     # -- views
     def frame_bytes(self, camera: str, seq: int | None) -> bytes | None:
@@ -247,7 +354,7 @@ class ViewerState:
 
     def _service_rows(self, now: float) -> list[dict[str, Any]]:
         rows = []
-        for service, instance in sorted(set(self.stats) | self.alive):
+        for service, instance in sorted(set(self.stats) | set(self.alive)):
             got, msg = self.stats.get((service, instance), (None, None))
             row: dict[str, Any] = {"service": service, "instance": instance, "alive": (service, instance) in self.alive}
             if msg is not None:
@@ -299,72 +406,7 @@ def load_floor_map(path: str) -> tuple[dict[str, Any], bytes]:
     return meta, png.tobytes()
 
 
-# ----------------------------------------------------------------------------------------------- HTTP
-def make_handler(state: ViewerState, map_png: bytes | None, on_request: Any = None) -> type[BaseHTTPRequestHandler]:
-    """The request handler class serving the page, its static files and the API over ``state``."""
-
-    class Handler(BaseHTTPRequestHandler):
-        server_version = "pdnav-viewer"
-
-        def log_message(self, fmt: str, *args: Any) -> None:  # requests are counted, not logged
-            pass
-
-        def _send(self, status: int, body: bytes, ctype: str) -> None:
-            self.send_response(status)
-            self.send_header("Content-Type", ctype)
-            self.send_header("Content-Length", str(len(body)))
-            self.send_header("Cache-Control", "no-store")
-            self.end_headers()
-            self.wfile.write(body)
-
-        def do_GET(self) -> None:  # noqa: N802 (http.server's naming)
-            if on_request is not None:
-                on_request()
-            url = urlsplit(self.path)
-            path = url.path
-            try:
-                if path in ("/", "/index.html"):
-                    self._static("index.html")
-                elif path.startswith("/static/"):
-                    self._static(path[len("/static/"):])
-                elif path == "/api/state":
-                    self._send(HTTPStatus.OK, json.dumps(state.snapshot()).encode(), "application/json")
-                elif path.startswith("/api/frame/"):
-                    seq = parse_qs(url.query).get("seq", [None])[0]
-                    data = state.frame_bytes(path[len("/api/frame/"):], int(seq) if seq and seq.isdigit() else None)
-                    if data is None:
-                        self._send(HTTPStatus.NOT_FOUND, b"frame not held", "text/plain")
-                    else:
-                        self._send(HTTPStatus.OK, data, "image/jpeg")
-                elif path == "/api/map.png" and map_png is not None:
-                    self._send(HTTPStatus.OK, map_png, "image/png")
-                else:
-                    self._send(HTTPStatus.NOT_FOUND, b"not found", "text/plain")
-            except (BrokenPipeError, ConnectionResetError):
-                pass  # the page went away mid-response
-
-        def _static(self, name: str) -> None:
-            target = (STATIC_DIR / name).resolve()
-            if target.parent != STATIC_DIR.resolve() or target.suffix not in STATIC_TYPES or not target.is_file():
-                self._send(HTTPStatus.NOT_FOUND, b"not found", "text/plain")
-                return
-            self._send(HTTPStatus.OK, target.read_bytes(), STATIC_TYPES[target.suffix])
-
-    return Handler
-
-
-def start_http(state: ViewerState, host: str, port: int, map_png: bytes | None,
-               on_request: Any = None) -> ThreadingHTTPServer:
-    """Start the HTTP server on a daemon thread; ConfigError naming the address when it cannot bind."""
-    try:
-        server = ThreadingHTTPServer((host, port), make_handler(state, map_png, on_request))
-    except OSError as exc:
-        raise ConfigError(f"viewer cannot listen on {host}:{port}: {exc}") from None
-    server.daemon_threads = True
-    threading.Thread(target=server.serve_forever, name="viewer:http", daemon=True).start()
-    return server
-
-
+# ------------------------------------------------------------------------------------------- page poller
 class PagePoller:
     """Stands in for one open viewer page (benchmarks): on a thread, fetches ``api/state`` and then the frame
     it names, as viewer.js does, ``period`` seconds after each round."""
@@ -422,8 +464,10 @@ def serve(args: argparse.Namespace) -> int:
         from pdnav_core.geometry.calibration import load_calibrations
 
         calibrations = load_calibrations(args.calibration)
+    limits = ViewerLimits(args.max_cameras, int(args.frame_memory * 2**20))
+    policy = HttpPolicy.for_bind(args.host, args.allow_host, args.idle_timeout, args.max_connections)
     rt = ServiceRuntime("viewer", args)
-    state = ViewerState(rt.keys, floor_map, calibrations)
+    state = ViewerState(rt.keys, floor_map, calibrations, limits, rt.stats.count)
     k = rt.keys
 
     def counted(handler: Any) -> Any:
@@ -456,7 +500,7 @@ def serve(args: argparse.Namespace) -> int:
     rt.every(0.5, count_cpu, "cpu")
     watch = rt.session.liveliness().declare_subscriber(k.alive("*", "*"), on_token, history=True)
     rt._subscribers.append(watch)  # undeclared with the others, before the session closes
-    server = start_http(state, args.host, args.port, map_png, lambda: rt.stats.count("served"))
+    server = start_http(state, args.host, args.port, map_png, policy, HttpHooks(rt.stats.count, rt.report))
     host, port = server.server_address[:2]
     rt.log.info("viewer on http://%s:%d/ (keys under %s)", host, port, k.root)
     print(f"pdnav viewer: http://{host}:{port}/", flush=True)

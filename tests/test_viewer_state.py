@@ -12,10 +12,13 @@ import numpy as np
 import pytest
 
 from pdnav_core.geometry.calibration import load_calibrations
-from pdnav_core.schema import CameraInfo, Detections, Frame, Goal, Keys, Plan, RobotPose, SchemaError, Track, Tracks
+from pdnav_core.schema import (CameraInfo, Detections, Frame, Goal, Keys, LimitError, Plan, RobotPose, SchemaError,
+                               Track, Tracks)
 from services.common import Stats, free_port
 from services.pipeline import DEMO_DIR
-from services.viewer import HELD_FRAMES, ViewerState, load_floor_map, start_http
+from services.viewer import (DEFAULT_MAX_CAMERAS, HELD_FRAMES, MAX_SERVICE_ROWS, ViewerLimits, ViewerState,
+                            load_floor_map)
+from services.viewer_http import HttpHooks, start_http
 
 KEYS = Keys(site="unit")
 CAL = DEMO_DIR / "tud_stadtmitte_calibration.yaml"
@@ -147,7 +150,7 @@ def test_http_endpoints_and_no_path_escape():
     state.floor_map = floor_map
     port = free_port()
     served = []
-    server = start_http(state, "127.0.0.1", port, png, lambda: served.append(1))
+    server = start_http(state, "127.0.0.1", port, png, hooks=HttpHooks(count=served.append))
     base = f"http://127.0.0.1:{port}/"
 
     def get(path: str) -> tuple[int, str, bytes]:
@@ -171,7 +174,62 @@ def test_http_endpoints_and_no_path_escape():
         assert status == 200 and ctype == "image/png" and body == png
         for bad in ("static/../viewer.py", "static/%2e%2e/recording.py", "static/nothere.js", "etc/passwd"):
             assert get(bad)[0] == 404, bad
-        assert len(served) >= 10
+        assert served.count("served") >= 10
     finally:
         server.shutdown()
         server.server_close()
+
+
+# ------------------------------------------------------------------------------------ bounded memory
+def junk_frame(camera: str, seq: int = 0, size: int = 16) -> bytes:
+    return Frame.from_rgb(camera, seq, 1.0, np.zeros((size, size, 3), np.uint8), "bgr8").encode()
+
+
+def test_camera_names_are_capped_and_the_real_camera_keeps_its_state():
+    """Issue 11 item 3: the viewer kept 48 frames for every camera name it ever saw, with no cap on names."""
+    counted = Stats()
+    state = ViewerState(KEYS, count=counted.count)
+    for i in range(300):  # a flood of new names among the real camera's messages
+        state.on_frame(KEYS.cam(f"junk{i}", "frame"), junk_frame(f"junk{i}"))
+        if i % 10 == 0:
+            state.on_frame(KEYS.cam("cam0", "frame"), frame(i // 10))
+    state.on_detections(KEYS.cam("cam0", "detections"), dets(29))
+    state.on_tracks(KEYS.tracks, tracks(29))
+    assert len(state.cameras) == DEFAULT_MAX_CAMERAS
+    assert counted.counters["cameras_evicted"] == 300 + 1 - DEFAULT_MAX_CAMERAS
+    assert state.frame_bytes_held == sum(c.frame_bytes for c in state.cameras.values())
+    cam = next(c for c in state.snapshot()["cameras"] if c["camera"] == "cam0")
+    assert cam["seq"] == 29 and len(cam["boxes"]) == 2 and state.frame_bytes("cam0", 29) == Frame.decode(frame(29)).data
+
+
+def test_frame_memory_is_capped_over_all_cameras_and_each_keeps_its_newest_frame():
+    counted = Stats()
+    size = 40  # bgr8 frames of 40x40x3 = 4800 bytes
+    limits = ViewerLimits(max_cameras=4, frame_memory=4 * 3 * 4800)  # a share of 3 frames per camera
+    state = ViewerState(KEYS, limits=limits, count=counted.count)
+    for seq in range(30):
+        state.on_frame(KEYS.cam("big", "frame"), junk_frame("big", seq, size))  # one camera may use it all
+    assert state.frame_bytes_held == 12 * 4800 and list(state.cameras["big"].frames) == list(range(18, 30))
+    for seq in range(5):
+        for name in ("a", "b", "c"):
+            state.on_frame(KEYS.cam(name, "frame"), junk_frame(name, seq, size))
+    assert state.frame_bytes_held <= limits.frame_memory
+    assert state.frame_bytes_held == sum(len(f.data) for c in state.cameras.values() for f in c.frames.values())
+    for name, cam in state.cameras.items():  # shared fairly, and every camera's newest frame is still there
+        assert len(cam.frames) == 3 and next(reversed(cam.frames)) == (29 if name == "big" else 4)
+    assert counted.counters["frames_evicted"] == 30 + 15 - 12  # 45 frames came, 12 fit
+    with pytest.raises(LimitError, match="frame_memory|per camera") as err:  # larger than a camera's share
+        state.on_frame(KEYS.cam("a", "frame"), junk_frame("a", 5, 80))
+    assert err.value.reason == "frame_memory" and next(reversed(state.cameras["a"].frames)) == 4
+
+
+def test_service_rows_are_capped_and_the_newest_stay():
+    counted = Stats()
+    state = ViewerState(KEYS, count=counted.count)
+    for i in range(MAX_SERVICE_ROWS + 20):
+        state.on_stats(KEYS.stats("tracker", f"t{i}"), Stats().snapshot("tracker", f"t{i}").encode())
+        state.on_alive(KEYS.alive("tracker", f"t{i}"), True)
+    rows = state.snapshot()["services"]
+    assert len(rows) == MAX_SERVICE_ROWS and counted.counters["services_evicted"] == 40
+    assert {r["instance"] for r in rows} == {f"t{i}" for i in range(20, MAX_SERVICE_ROWS + 20)}
+    assert all(r["alive"] and "counters" in r for r in rows)
