@@ -3,13 +3,24 @@
 Messages are released in sequence-number order per camera. A missing number is waited for until the
 oldest held message has waited ``window_s``; numbers a worker reported as dropped (``skipped``) are not
 waited for. Every number that never arrives is counted as dropped, and a message older than one already
-released is counted as late (and dropped). A lower number with a newer capture stamp is a restarted source.
+released is counted as late (and dropped).
+
+A source that starts numbering afresh is counted in ``restarts``: at once when a lower number comes with a
+newer capture stamp, else once ``resync`` consecutive messages agree on a numbering (within ``max_gap`` of
+each other) outside the expected range (below the next number, or more than ``max_gap`` past it). So one
+message with a wild number costs only itself (counted in ``jumps`` when ahead, ``late`` when behind): it is
+never counted as billions of drops, nor can it stall the camera.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import Any
+
+from services.common import SeqGaps
+
+RESYNC_MESSAGES = 5
+"""Consecutive out-of-range messages agreeing on a numbering that make it the camera's new one."""
 
 
 @dataclass
@@ -18,28 +29,42 @@ class _CameraOrder:
     last_stamp: float = float("-inf")
     held: dict[int, tuple[float, float, Any]] = field(default_factory=dict)  # seq -> (arrival, stamp, msg)
     skip: set[int] = field(default_factory=set)
+    suspects: list[int] = field(default_factory=list)  # consecutive out-of-range numbers that agree
 
 
 class SeqReorder:
     """Per-camera reorder buffer; ``push`` and ``expire`` return the messages now in order."""
 
-    def __init__(self, window_s: float = 0.15) -> None:
+    def __init__(self, window_s: float = 0.15, max_gap: int = SeqGaps.RESTART_GAP,
+                 resync: int = RESYNC_MESSAGES) -> None:
         self.window_s = window_s
+        self.max_gap = max_gap
+        self.resync = resync
         self.cameras: dict[str, _CameraOrder] = {}
         self.dropped = 0
         self.late = 0
+        self.jumps = 0
+        self.restarts = 0
 
     def push(self, camera: str, seq: int, stamp: float, msg: Any, skipped: list[int], now: float) -> list[Any]:
         """Add one message (``skipped``: numbers known lost upstream); returns what is released, in order."""
+        out: list[Any] = []
         cam = self.cameras.get(camera)
-        if cam is None or (seq < cam.next_seq and stamp > cam.last_stamp and not cam.held):
-            cam = self.cameras[camera] = _CameraOrder(next_seq=seq, last_stamp=cam.last_stamp if cam else -1e300)
-        if seq < cam.next_seq or seq in cam.held:
+        if cam is None:
+            cam = self.cameras[camera] = _CameraOrder(next_seq=seq)
+        elif seq in cam.held:
             self.late += 1
             return []
-        cam.skip.update(s for s in skipped if s >= cam.next_seq)
+        elif seq < cam.next_seq and stamp > cam.last_stamp and not cam.held:
+            cam, out = self._restart(camera, seq)
+        elif not cam.next_seq <= seq <= cam.next_seq + self.max_gap:
+            if not self._suspect(cam, seq):
+                return []
+            cam, out = self._restart(camera, seq)
+        cam.suspects.clear()
+        cam.skip.update(s for s in skipped if cam.next_seq <= s <= cam.next_seq + self.max_gap)
         cam.held[seq] = (now, stamp, msg)
-        return self._drain(cam)
+        return out + self._drain(cam)
 
     def expire(self, now: float) -> list[tuple[str, Any]]:
         """Give up waiting where the oldest held message has waited ``window_s``; returns (camera, msg)."""
@@ -49,8 +74,29 @@ class SeqReorder:
                 first = min(cam.held)
                 self.dropped += first - cam.next_seq
                 cam.next_seq = first
+                cam.skip = {s for s in cam.skip if s >= first}
                 out.extend((name, m) for m in self._drain(cam))
         return out
+
+    def _suspect(self, cam: _CameraOrder, seq: int) -> bool:
+        """Record an out-of-range number; True once ``resync`` consecutive ones agree, else it is counted."""
+        if cam.suspects and not 0 < abs(seq - cam.suspects[-1]) <= self.max_gap:
+            cam.suspects.clear()
+        cam.suspects.append(seq)
+        if len(cam.suspects) >= self.resync:
+            return True
+        if seq > cam.next_seq:
+            self.jumps += 1
+        else:
+            self.late += 1
+        return False
+
+    def _restart(self, camera: str, seq: int) -> tuple[_CameraOrder, list[Any]]:
+        """Number ``camera`` afresh from ``seq``; returns the new state and the old numbering's held messages."""
+        old = self.cameras[camera]
+        self.restarts += 1
+        self.cameras[camera] = _CameraOrder(next_seq=seq, last_stamp=old.last_stamp)
+        return self.cameras[camera], [m for _, (_, _, m) in sorted(old.held.items())]
 
     def _drain(self, cam: _CameraOrder) -> list[Any]:
         out = []

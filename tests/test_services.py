@@ -117,7 +117,7 @@ def test_tracks_follow_the_walker(tmp_path: Path) -> None:
             launcher.wait_alive(["tracker"])
             pub = launcher.session.declare_publisher(launcher.keys.cam("cam0", "detections"))
             assert wait_until(lambda: pub.matching_status, 10)  # the tracker's subscription reached the router
-            t0 = time.time()
+            t0 = time.time() - 4.0  # sent 5x faster than stamped: start in the past, never ahead of the clock
             for seq in range(40):
                 pub.put(Detections("cam0", seq, t0 + 0.1 * seq, 768, 576, _walker(seq)).encode())
                 time.sleep(0.02)
@@ -152,8 +152,8 @@ def test_seq_gaps_with_stride_and_patience() -> None:
     assert gaps.update("c", 1) == []
     assert gaps.update("c", 3) == []
     assert gaps.update("c", 9) == [5, 7]
-    assert gaps.update("c", 3001) == list(range(11, 3001, 2))[-1000:]  # at most RESTART_GAP listed
-    assert gaps.update("c", 1) == []  # far below: a restarted source, counting starts again
+    assert gaps.update("c", 3001) == [] and gaps.restarts == 1  # far ahead: renumbered, not 1495 losses
+    assert gaps.update("c", 1) == [] and gaps.restarts == 2  # far below: a restarted source, counting starts again
     assert gaps.update("c", 3) == []
     late = SeqGaps(stride=1, patience=2)  # out-of-order input: wait before calling a number lost
     assert [late.update("c", s) for s in (0, 2, 1, 4, 5, 6)] == [[], [], [], [], [3], []]

@@ -1,8 +1,8 @@
 """Tracker parameters, every one documented with its default.
 
 ``TrackerParams`` holds what both trackers share (association, gating, track life cycle).
-``WorldTrackerParams`` adds the floor-plane motion and measurement model (metres, seconds) and the
-reorder buffer; ``ImageTrackerParams`` adds the image-plane model, whose noises are fractions of the
+``WorldTrackerParams`` adds the floor-plane motion and measurement model (metres, seconds), the
+reorder buffer and the time policy; ``ImageTrackerParams`` adds the image-plane model, whose noises are fractions of the
 box height so that near and far people are treated alike.
 """
 
@@ -76,11 +76,24 @@ class WorldTrackerParams(TrackerParams):
     """Boxes implying a person shorter or taller than this (m) are rejected (``implausible_height``)."""
     floor_noise: FloorNoise = field(default_factory=FloorNoise)
     """Foot-pixel noise model and maximum range of the floor projection."""
+    max_future_s: float = 0.5
+    """Time policy: a message stamped more than this (s) ahead of the tracker's clock is refused
+    (``stamp_future``). Needs the clock (``now``, given by the service); without it stamps are trusted."""
+    resync_messages: int = 5
+    """Time policy: this many consecutive refused messages of one camera whose stamps agree with each other
+    (see ``resync_tolerance_s``) re-anchor that camera's time base (a clock step, counted as ``clock_step``);
+    the last of them is fused. At least 2, so that no single message can move a time base."""
+    resync_tolerance_s: float = 0.5
+    """Consecutive refused messages agree when their stamps increase and, given the clock, their stamp spacing
+    matches their arrival spacing within this (s)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if min(self.accel_std, self.init_velocity_std, self.max_position_std) <= 0 or self.reorder_window_s < 0:
             raise ConfigError("accel_std, init_velocity_std, max_position_std must be > 0 and reorder_window_s >= 0")
+        if self.max_future_s < 0 or self.resync_messages < 2 or self.resync_tolerance_s <= 0:
+            raise ConfigError(f"need max_future_s >= 0, resync_messages >= 2 and resync_tolerance_s > 0, got "
+                              f"{self.max_future_s}, {self.resync_messages}, {self.resync_tolerance_s}")
 
 
 @dataclass(frozen=True)

@@ -9,12 +9,20 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
+LOG_FIRST = 10
+LOG_EVERY = 100
+"""Per reason, the first LOG_FIRST rejections are logged, then one each time the count passes a multiple of
+LOG_EVERY (all are counted), so that a flood of bad input cannot flood the log."""
+
 
 def reject(rejections: Counter, reason: str, count: int, detail: str, level: int = logging.WARNING) -> None:
-    """Count ``count`` rejected items under ``reason`` and log why (at ``level``)."""
+    """Count ``count`` rejected items under ``reason`` and log why (at ``level``, rate-limited per reason)."""
     if count:
+        before = rejections[reason]
         rejections[reason] += count
-        log.log(level, "rejected %d %s: %s", count, reason.replace("_", " "), detail)
+        if before < LOG_FIRST or before // LOG_EVERY != rejections[reason] // LOG_EVERY:
+            log.log(level, "rejected %d %s (%d so far): %s", count, reason.replace("_", " "), rejections[reason],
+                    detail)
 
 
 def clean_boxes(boxes: object, rejections: Counter, min_score: float, where: str) -> np.ndarray | None:

@@ -8,6 +8,12 @@ delays fusion by at most the window).
 A message older than what was already fused (later than the window) is not fused: it is counted in
 ``rejections["late"]`` and logged. Misses are only counted for tracks inside the reporting camera's
 view, so a person outside one camera is not deleted by it.
+
+Before any of that, each message passes the **time policy** (``pdnav_core.tracking.clock``): given the
+tracker's clock ``now``, one stamped more than ``max_future_s`` ahead is refused (``stamp_future``), so it can
+push neither the camera's last stamp nor the fused time; a camera whose clock steps (either way) is
+re-anchored after ``resync_messages`` consecutive agreeing messages, counted in ``events["clock_step"]``.
+The reorder horizon never runs ahead of the clock.
 """
 
 from __future__ import annotations
@@ -25,11 +31,20 @@ from pdnav_core.geometry.calibration import Calibration
 from pdnav_core.geometry.floor import floor_to_image, project_boxes
 from pdnav_core.geometry.transforms import RigidTransform, planar_pose
 from pdnav_core.errors import PdnavError
+from pdnav_core.tracking.clock import CameraClock
 from pdnav_core.tracking.kalman import max_eig2
 from pdnav_core.tracking.params import WorldTrackerParams
 from pdnav_core.tracking.track import Track, TrackState
 from pdnav_core.tracking.trackset import TrackSet
 from pdnav_core.tracking.validation import clean_boxes, reject
+
+log = logging.getLogger(__name__)
+
+_REFUSALS = {
+    "stamp_future": "stamped more than max_future_s ahead of the tracker clock",
+    "stamp_backwards": "not after this camera's previous stamp",
+}
+
 
 @dataclass(frozen=True)
 class _Measurement:
@@ -60,18 +75,22 @@ class WorldTracker:
     """Tracks people on the floor (m) from detections of calibrated cameras; see the module docstring.
 
     ``rejections`` counts everything not fused, by reason: ``unknown_camera``, ``bad_stamp``,
-    ``stamp_backwards``, ``bad_shape``, ``missing_robot_pose``, ``bad_robot_pose``, ``non_finite_box``,
-    ``non_positive_size``, ``low_score``, ``ray_misses_floor``, ``implausible_height`` (boxes), ``late`` (messages).
+    ``stamp_future``, ``stamp_backwards``, ``bad_shape``, ``missing_robot_pose``, ``bad_robot_pose``,
+    ``non_finite_box``, ``non_positive_size``, ``low_score``, ``ray_misses_floor``, ``implausible_height``
+    (boxes), ``late`` (messages). ``events["clock_step"]`` counts re-anchored camera time bases.
+    ``admitted_stamp`` is the last message's stamp on the tracker's time line, None if the time policy refused it.
     """
 
     def __init__(self, calibrations: dict[str, Calibration], params: WorldTrackerParams | None = None) -> None:
         self.params = params or WorldTrackerParams()
         self.calibrations = dict(calibrations)
         self.rejections: Counter = Counter()
+        self.events: Counter = Counter()
+        self.admitted_stamp: float | None = None
         self._set = _FloorTrackSet(self.params)
         self._buffer: list[tuple[float, int, _Measurement]] = []
         self._seq = itertools.count()
-        self._last_stamp: dict[str, float] = {}
+        self._clocks: dict[str, CameraClock] = {}
         self._newest = -np.inf
         self._fused_until = -np.inf
 
@@ -81,32 +100,27 @@ class WorldTracker:
         stamp_s: float,
         boxes_xywhs: np.ndarray,
         robot_pose: Sequence[float] | RigidTransform | None = None,
+        now: float | None = None,
     ) -> int:
         """Queue one camera frame's detections ``(n, 5)`` = x, y, w, h, score (px) taken at ``stamp_s`` (s).
 
         ``robot_pose`` is the robot's world pose ``(x, y, yaw)`` (or a world←robot RigidTransform) at the
-        frame's stamp; robot-mounted cameras need it. Returns the number of boxes accepted; everything else
-        is counted in ``rejections``. Fuses whatever the reorder buffer releases.
+        frame's stamp; robot-mounted cameras need it. ``now`` is the tracker's clock (s, the stamps' epoch) for
+        the time policy; None (offline) trusts the stamps. Returns the number of boxes accepted; everything
+        else is counted in ``rejections``. Fuses whatever the reorder buffer releases.
         """
+        self.admitted_stamp = None
         where = f"camera {camera_id!r} at {stamp_s!r}"
         cal = self.calibrations.get(camera_id)
         if cal is None:
             reject(self.rejections, "unknown_camera", 1, f"{where}: not in the calibrations {sorted(self.calibrations)}")
             return 0
-        try:
-            stamp = float(stamp_s)
-        except (TypeError, ValueError):
-            stamp = float("nan")
-        if not np.isfinite(stamp):
-            reject(self.rejections, "bad_stamp", 1, f"{where}: time stamp is not a finite number")
+        stamp = self._admit(camera_id, stamp_s, now, where)
+        if stamp is None:
             return 0
-        previous = self._last_stamp.get(camera_id)
-        if previous is not None and stamp <= previous:
-            reject(self.rejections, "stamp_backwards", 1, f"{where}: not after this camera's previous stamp {previous}")
-            return 0
+        self.admitted_stamp = stamp
         if stamp < self._fused_until:
             reject(self.rejections, "late", 1, f"{where}: older than the fused time {self._fused_until:.3f} s")
-            self._last_stamp[camera_id] = stamp
             return 0
         world_from_cam = self._camera_pose(cal, robot_pose, where)
         if world_from_cam is None:
@@ -114,7 +128,6 @@ class WorldTracker:
         boxes = clean_boxes(boxes_xywhs, self.rejections, self.params.min_score, where)
         if boxes is None:
             return 0
-        self._last_stamp[camera_id] = stamp
         floor = project_boxes(cal.camera, world_from_cam, boxes[:, :4], self.params.floor_noise)
         reject(self.rejections, "ray_misses_floor", int((~floor.valid).sum()), f"{where}: foot ray misses the floor ahead",
                logging.DEBUG)
@@ -125,9 +138,30 @@ class WorldTracker:
         v = floor.valid & ~odd
         m = _Measurement(camera_id, stamp, floor.xy[v], floor.cov[v], boxes[v], world_from_cam)
         heapq.heappush(self._buffer, (stamp, next(self._seq), m))
-        self._newest = max(self._newest, stamp)
+        self._newest = max(self._newest, stamp if now is None else min(stamp, float(now)))
         self._release(self._newest - self.params.reorder_window_s)
         return int(v.sum())
+
+    def _admit(self, camera_id: str, stamp_s: object, now: float | None, where: str) -> float | None:
+        """The time policy (module doc): the message's tracker time, or None when refused (counted, logged)."""
+        try:
+            stamp = float(stamp_s)  # type: ignore[arg-type]
+        except (TypeError, ValueError):
+            stamp = float("nan")
+        if not np.isfinite(stamp):
+            reject(self.rejections, "bad_stamp", 1, f"{where}: time stamp is not a finite number")
+            return None
+        clock = self._clocks.setdefault(camera_id, CameraClock())
+        reason = clock.refusal(stamp, now, self.params.max_future_s)
+        if reason is not None:
+            step = clock.suspect(stamp, now, self.params, max(self._newest, self._fused_until))
+            if step is None:
+                reject(self.rejections, reason, 1, f"{where}: {_REFUSALS[reason]} (tracker clock {now!r})")
+                return None
+            self.events["clock_step"] += 1
+            log.warning("%s: clock step of %+.3f s: %d agreeing messages re-anchored this camera's time base",
+                        where, step, self.params.resync_messages)
+        return clock.accept(stamp, now)
 
     def _camera_pose(self, cal: Calibration, robot_pose: object, where: str) -> RigidTransform | None:
         if cal.mount == "static":
@@ -143,11 +177,15 @@ class WorldTracker:
 
     def _release(self, horizon: float) -> None:
         """Fuse buffered messages in stamp order up to the later of ``horizon`` and every camera's last stamp."""
-        waiting_for = min(self._last_stamp.get(cid, -np.inf) for cid in self.calibrations)
+        waiting_for = min(self._camera_last(cid) for cid in self.calibrations)
         limit = max(horizon, waiting_for)
         while self._buffer and self._buffer[0][0] <= limit:
             _, _, m = heapq.heappop(self._buffer)
             self._fuse(m)
+
+    def _camera_last(self, camera_id: str) -> float:
+        clock = self._clocks.get(camera_id)
+        return -np.inf if clock is None or clock.last is None else clock.last
 
     def _fuse(self, m: _Measurement) -> None:
         cal = self.calibrations[m.camera_id]
