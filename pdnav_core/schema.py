@@ -204,8 +204,9 @@ def clip_boxes(boxes: np.ndarray, width: int, height: int, where: str) -> np.nda
                                         f"{width}x{height} image ({int(outside.sum())} such boxes)")
     out = boxes.copy()
     for col, lo, hi, size in ((0, x0, x1, width), (1, y0, y1, height)):
-        lo, hi = np.clip(lo, 1 - size, 1 + 2 * size), np.clip(hi, 1 - size, 1 + 2 * size)
-        out[:, col], out[:, col + 2] = lo, hi - lo
+        far = (lo < 1 - size) | (hi > 1 + 2 * size)  # only these change, the others keep their exact values
+        lo, hi = np.clip(lo[far], 1 - size, 1 + 2 * size), np.clip(hi[far], 1 - size, 1 + 2 * size)
+        out[far, col], out[far, col + 2] = lo, hi - lo
     return out
 
 
