@@ -117,7 +117,9 @@ class Share:
         remembered across messages) as this worker's drops, record the input age, and return everything to
         tell downstream as skipped (the newly found and the ``known``), sorted."""
         with self._lock:
+            restarts = self.gaps.restarts
             missed = set(self.gaps.update(camera, seq))
+            restarted = self.gaps.restarts > restarts
             reported = self._reported.setdefault(camera, set())
             reported.update(known)
             own = missed - reported
@@ -125,6 +127,8 @@ class Share:
             reported.difference_update([s for s in reported if s < seq - SeqGaps.RESTART_GAP * self.k])
         if own:
             rt.stats.count("dropped", len(own))
+        if restarted:  # a restarted or renumbered source (SeqGaps), not lost frames
+            rt.stats.count("restarted")
         rt.stats.latency("input_age", time.time() - stamp)
         return sorted(own | set(known))
 

@@ -4,6 +4,7 @@ a camera clock step and seq = 2^64-1 leave the stats flowing, the real person tr
 
 from __future__ import annotations
 
+import argparse
 import os
 import re
 import time
@@ -75,6 +76,16 @@ def test_seq_gaps_take_a_wild_number_for_a_restart():
     assert gaps.update("c", WILD) == [] and gaps.restarts == 1
     assert gaps.update("c", 3) == [] and gaps.restarts == 2
     assert gaps.update("c", 6) == [4, 5]  # counting goes on normally
+
+
+def test_a_worker_counts_a_wild_number_as_a_restart_not_as_drops():
+    from services.workers import Share
+
+    share = Share(argparse.Namespace(workers=1, worker_index=0, ring=None, gap_patience=None))
+    rt = argparse.Namespace(stats=Stats())
+    skipped = [share.account(rt, "c", seq, 0.0) for seq in (0, 1, WILD, 2, 4)]  # type: ignore[arg-type]
+    assert skipped == [[], [], [], [], [3]]
+    assert rt.stats.counters["restarted"] == 2 and rt.stats.counters["dropped"] == 1
 
 
 def test_stats_saturate_and_always_encode():
