@@ -22,7 +22,7 @@ from pdnav_core.tracking.params import WorldTrackerParams
 DELAY_HISTORY = 16
 """Admitted messages whose arrival delay the re-anchoring uses (their median, so one odd message cannot skew it)."""
 
-_Suspect = tuple[float, "float | None"]  # (stamp, clock at arrival)
+_Suspect = tuple[float, float | None]  # (stamp, clock at arrival)
 
 
 @dataclass
