@@ -3,8 +3,10 @@
 #                                             # watch it at http://127.0.0.1:8765 (the viewer container)
 #   docker compose up --scale proposal=2      # two ACF workers share the camera stream (see deploy/README.md)
 # Every service is `pdnav serve <name> ...` from deploy/Dockerfile, a Zenoh client of the router `zenoh`
-# (deploy/zenoh/client.json5 + PDNAV_ZENOH_CONNECT). Port 7447 is published: any Zenoh client on the docker
-# host can subscribe to pdnav/demo/tracks and pdnav/demo/robot/plan, or publish pdnav/demo/robot/goal.
+# (deploy/zenoh/client.json5 + PDNAV_ZENOH_CONNECT). The router's port 7447 is published on the docker host's
+# loopback only (it takes plain TCP without authentication): a Zenoh client on the docker host can subscribe to
+# pdnav/demo/tracks and pdnav/demo/robot/plan, or publish pdnav/demo/robot/goal, at tcp/127.0.0.1:7447. To
+# open it to other hosts, use the secured router config (deploy/README.md, "Opening the compose router").
 # tests/test_deploy_compose.py checks this file and runs each service's command as a local process.
 name: pdnav
 
@@ -29,8 +31,9 @@ services:
     command: ["-c", "/etc/zenoh/router.json5"]
     volumes:
       - ./deploy/zenoh/compose-router.json5:/etc/zenoh/router.json5:ro
+    # Loopback only: publishing "7447:7447" would take unauthenticated traffic on every interface of the host.
     ports:
-      - "7447:7447"
+      - "127.0.0.1:7447:7447"
     restart: unless-stopped
 
   ingest:

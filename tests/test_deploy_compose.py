@@ -76,7 +76,16 @@ def test_router_config_is_a_router_listening_on_7447():
     cfg = json5.loads(path.read_text())
     assert cfg["mode"] == "router"
     assert any(ep.endswith(":7447") for ep in cfg["listen"]["endpoints"])
-    assert "7447:7447" in COMPOSE["services"][ROUTER_HOST]["ports"]
+    assert COMPOSE["services"][ROUTER_HOST]["ports"] == ["127.0.0.1:7447:7447"]
+
+
+@pytest.mark.parametrize("name", [ROUTER_HOST, *SERVICES])
+def test_published_ports_are_on_the_host_loopback_only(name):
+    """The compose router takes plain TCP without authentication and the viewer has no login: a port published on
+    every interface would let any host send goals or read the cameras (deploy/README.md says how to open it)."""
+    for port in COMPOSE["services"][name].get("ports", []):
+        parts = str(port).split(":")  # HOST_IP:HOST_PORT:CONTAINER_PORT, or without the address: every interface
+        assert len(parts) == 3 and parts[0] == "127.0.0.1", f"{name} publishes {port!r} on every interface"
 
 
 @pytest.mark.parametrize("name", SERVICES)

@@ -7,17 +7,16 @@ processes and hosts files are removed by the fixture even when a test fails."""
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-import json5
 import pytest
 
 from conftest import _in_ci
 from netns import TwoHosts, netns_available, wait_for
+from test_secure_acl import make_secure_dir
 
 REPO = Path(__file__).resolve().parents[1]
 DEPLOY = REPO / "deploy"
@@ -47,12 +46,7 @@ def hosts(tmp_path):
 
 @pytest.fixture
 def secure_dir(tmp_path) -> Path:
-    """A copy of deploy/zenoh plus freshly generated test-only certificates: the secured configs' working dir."""
-    work = tmp_path / "deploy"
-    shutil.copytree(DEPLOY / "zenoh", work / "zenoh")
-    subprocess.run(["bash", str(DEPLOY / "tls-example" / "make-certs.sh"), str(work / "tls-example" / "certs")],
-                   check=True, capture_output=True)
-    return work
+    return make_secure_dir(tmp_path / "deploy")
 
 
 def start_router(hosts: TwoHosts, host: str, config: str, cwd: Path | None = None):
@@ -68,19 +62,11 @@ def probe(hosts: TwoHosts, host: str, name: str, *args: str, cwd: Path) -> subpr
                           capture_output=True, text=True, timeout=60)
 
 
-def test_acl_subjects_cover_every_non_operator_user():
-    """ACL subjects cannot say "everyone but the operator": the deny list must equal the dictionary minus it."""
-    secure = DEPLOY / "zenoh" / "secure"
-    users = {line.split(":", 1)[0] for line in (secure / "users.example.txt").read_text().splitlines() if line}
-    acl = json5.loads((secure / "robot-router.json5").read_text())["access_control"]
-    denied = {u for s in acl["subjects"] for u in s["usernames"]}
-    assert denied == users - {"operator"}
-
-
 def test_secured_deploy_only_the_operator_can_publish_a_goal(hosts, secure_dir):
-    """TLS + usrpwd + ACL, two routers, the real planner on the robot: anonymous, wrong-password and plain-TCP
-    sessions are refused; an authenticated non-operator (directly, or through the ceiling router) has its
-    goal dropped while its other messages pass; the operator's goal arrives and the planner plans for it."""
+    """TLS + usrpwd + deny-by-default ACL, two routers, the real planner on the robot: anonymous, wrong-password
+    and plain-TCP sessions are refused; the ceiling host's camera messages pass but its goals, direct or on a
+    wildcard key, are dropped; an authenticated viewer publishes nothing; the operator's goal is planned for.
+    (tests/test_secure_acl.py tries every user, key and wildcard form on 127.0.0.1.)"""
     cwd = secure_dir
     robot_client, ceiling_client = "zenoh/secure/robot-client.json5", "zenoh/secure/ceiling-client.json5"
     operator = "zenoh/secure/operator-client.json5"
@@ -101,11 +87,12 @@ def test_secured_deploy_only_the_operator_can_publish_a_goal(hosts, secure_dir):
         return probe(hosts, "ceiling", name, "put", config, *args, cwd=cwd)
 
     # The ceiling host's services reach the robot through both routers (TLS, authenticated as `ceiling`) ...
-    wait_for(lambda: put("ceiling", ceiling_client, "pdnav/lab/tracks", "from-ceiling").returncode == 0
+    wait_for(lambda: put("ceiling", ceiling_client, "pdnav/lab/cam/ceil/info", "from-ceiling").returncode == 0
              and arrived("from-ceiling"), 30, interval=0.5, what="ceiling -> robot router link")
-    # ... but a goal they send is dropped (the ceiling router refuses it, and so would the robot's).
+    # ... but a goal they send, on the goal key or a wildcard key that includes it, is dropped.
     goal_key = "pdnav/lab/robot/goal"
-    assert put("ceiling", ceiling_client, goal_key, "--goal", "11,5").returncode == 0
+    for key, goal in ((goal_key, "11,5"), ("pdnav/lab/robot/*", "11,6"), ("pdnav/lab/**", "11,7")):
+        assert put("ceiling", ceiling_client, key, "--goal", goal).returncode == 0
 
     refused = {
         "anonymous": put("anon", operator, goal_key, "--goal", "9,5", "--anonymous"),
@@ -118,9 +105,9 @@ def test_secured_deploy_only_the_operator_can_publish_a_goal(hosts, secure_dir):
         assert result.returncode == 3 and "open-failed" in result.stdout, (what, result.stdout, result.stderr)
 
     viewer = ["--user", "viewer", "--password", "EXAMPLE-viewer-pw-change-me", "--connect", "tls/pdnav-robot:7447"]
-    assert put("viewer", operator, goal_key, "--goal", "10,6", *viewer).returncode == 0
+    for key, goal in ((goal_key, "10,6"), ("pdnav/lab/robot/go$*", "10,7")):
+        assert put("viewer", operator, key, "--goal", goal, *viewer).returncode == 0
     assert put("viewer2", operator, "pdnav/lab/tracks", "from-viewer", *viewer).returncode == 0
-    wait_for(lambda: arrived("from-viewer"), 10, what="the viewer's tracks message")
 
     assert put("operator", operator, goal_key, "--goal", "12,8").returncode == 0
     wait_for(lambda: any(m.get("type") == "plan" and m["goal"] == [12.0, 8.0] for m in _messages(witness)), 30,
@@ -128,7 +115,9 @@ def test_secured_deploy_only_the_operator_can_publish_a_goal(hosts, secure_dir):
     goals = {(m["x"], m["y"]) for m in _messages(witness) if m.get("type") == "goal"}
     planned = {tuple(m["goal"]) for m in _messages(witness) if m.get("type") == "plan"}
     assert goals == {(12.0, 8.0)} and planned == {(12.0, 8.0)}, (goals, planned)
+    assert not arrived("from-viewer"), "the viewer published tracks"
     assert hosts.stop(planner) == 0, planner.text()[-800:]
+
 
 def _pdnav(*args: str) -> list[str]:
     return [str(Path(PY).with_name("pdnav")), *args]
