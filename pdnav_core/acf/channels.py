@@ -49,8 +49,9 @@ def im_pad_planes(p: np.ndarray, rows: int, cols: int, replicate: bool) -> np.nd
 def chns_compute_planes(luv: np.ndarray, opts: ChnsOptions = ChnsOptions(), fast: bool = False) -> np.ndarray:
     """chnsCompute on ``(3, H, W)`` float32 LUV planes -> ``(10, H/shrink, W/shrink)`` float32 (unsmoothed, unpadded).
 
-    Steps (spec §5): crop to multiples of shrink, convTri(colour, 1), gradient magnitude of the smoothed colour
-    (normalised), 6-bin orientation histogram per cell, 4x area reduction of colour and magnitude.
+    Steps (spec §5, §C5): crop to multiples of shrink, convTri(colour, color_smooth) (0 = the input itself),
+    gradient magnitude of the smoothed colour (normalised), orientation histogram per cell (softBin 0 or 1),
+    shrink x area reduction of colour and magnitude.
     """
     if fast:
         from pdnav_core.acf import fast as kernels
@@ -63,7 +64,7 @@ def chns_compute_planes(luv: np.ndarray, opts: ChnsOptions = ChnsOptions(), fast
     luv = luv[:, :h, :w]
     smooth = conv_tri_planes(luv, opts.color_smooth)
     mag, orient = grad_mag_norm_planes(smooth, opts.norm_rad, opts.norm_const)
-    hist = grad_hist_planes(mag, orient, opts.bin_size, opts.n_orients)
+    hist = grad_hist_planes(mag, orient, opts.bin_size, opts.n_orients, opts.soft_bin)
     out = np.empty((opts.n_channels, h // s, w // s), np.float32)
     out[0:3] = resample_planes(smooth, h // s, w // s, 1.0)
     out[3] = resample_planes(mag[None], h // s, w // s, 1.0)[0]

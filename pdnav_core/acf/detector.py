@@ -1,4 +1,5 @@
-"""acfDetect: pyramid, soft cascade at every scale, box geometry and NMS (spec §2, §10), and load_detector."""
+"""acfDetect: pyramid, LDCF filters (if any), soft cascade at every scale, box geometry and NMS (spec §2, §10,
+§C2), and load_detector."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from pdnav_core.acf.cascade import Cascade
 from pdnav_core.acf.channels import to_planes
 from pdnav_core.acf.color import input_nrm, rgb_planes_to_luv
 from pdnav_core.acf.image import as_rgb_image
+from pdnav_core.acf.ldcf import ldcf_planes
 from pdnav_core.acf.model import AcfModel, load_model, load_toolbox_model
 from pdnav_core.acf.nms import bb_nms
 from pdnav_core.acf.pyramid import Pyramid, chns_pyramid_luv
@@ -33,7 +35,7 @@ class AcfDetector:
         self.fast = fast
         o = model.opts
         fids, thrs, hs, child = model.cascade_arrays()
-        self._cascade = Cascade(fids, thrs, hs, child, model.tree_depth, o.pyramid.chns.shrink,
+        self._cascade = Cascade(fids, thrs, hs, child, model.tree_depth, o.cascade_shrink,
                                 o.model_ds_pad[0], o.model_ds_pad[1], o.stride, o.casc_thr)
 
     def pyramid(self, image: np.ndarray) -> Pyramid:
@@ -47,6 +49,17 @@ class AcfDetector:
             luv = rgb_planes_to_luv(to_planes(rgb), input_nrm(rgb.dtype))
         return chns_pyramid_luv(luv, self.model.opts.pyramid, self.fast)
 
+    def scanned(self, level: np.ndarray) -> np.ndarray:
+        """What the cascade scans of one pyramid level: the level itself, or for LDCF its filtered, halved
+        ``(C*n_filters, h/2, w/2)`` version (spec §C9)."""
+        if self.model.filters is None:
+            return level
+        if self.fast:
+            from pdnav_core.acf import fast as kernels
+
+            return kernels.ldcf_planes(level, self.model.filters)
+        return ldcf_planes(level, self.model.filters)
+
     def detect_raw(self, image: np.ndarray) -> np.ndarray:
         """Pre-NMS windows as ``(m, 6)`` float64 ``[scale_index (1-based), x, y, w, h, score]``, in scan order."""
         rgb = as_rgb_image(image)
@@ -58,7 +71,7 @@ class AcfDetector:
         shift_c = (o.model_ds_pad[1] - o.model_ds[1]) / 2 - o.pyramid.pad[1]
         out = []
         for i, level in enumerate(pyr.data):
-            bb = self._cascade.scan(level)
+            bb = self._cascade.scan(self.scanned(level))
             if bb.shape[0] == 0:
                 continue
             raw = np.empty((bb.shape[0], 6))

@@ -86,22 +86,111 @@ def quantize_orientation(mag: np.ndarray, orient: np.ndarray, bin_size: int, n_o
     return o0, o1, m0, m1
 
 
-def grad_hist_planes(mag: np.ndarray, orient: np.ndarray, bin_size: int = 4, n_orients: int = 6) -> np.ndarray:
-    """``gradHist`` with softBin = 0, useHog = 0, full = 0 -> ``(n_orients, H/bin, W/bin)`` float32.
+def grad_hist_planes(mag: np.ndarray, orient: np.ndarray, bin_size: int = 4, n_orients: int = 6,
+                     soft_bin: int = 0) -> np.ndarray:
+    """``gradHist`` with useHog = 0, full = 0 -> ``(n_orients, H/bin, W/bin)`` float32.
 
-    Each pixel adds M0 to bin o0 and M1 to bin o1 of its cell; per cell the pixels are summed in the C order
-    (column by column, top to bottom inside a column), which float32 bit equality needs.
+    softBin 0: each pixel adds M0 to bin o0 and M1 to bin o1 of its cell; per cell the pixels are summed in the
+    C order (column by column, top to bottom inside a column), which float32 bit equality needs.
+    softBin 1 (bin > 1): the votes are also split bilinearly between the 4 nearest cells, then the border cells
+    are scaled by 8/7 (spec §C5.1); with bin 1 only the 8/7 scaling is added.
     """
     h, w = mag.shape
     hb, wb = h // bin_size, w // bin_size
     h0, w0 = hb * bin_size, wb * bin_size
     o0, o1, m0, m1 = quantize_orientation(mag[:h0, :w0], orient[:h0, :w0], bin_size, n_orients)
+    if soft_bin % 2 and bin_size > 1:
+        hist = _soft_hist(o0, o1, m0, m1, bin_size, n_orients)
+    else:
+        hist = np.zeros((n_orients, hb, wb), np.float32)
+        for dx in range(bin_size):
+            for dy in range(bin_size):
+                sl = (slice(dy, h0, bin_size), slice(dx, w0, bin_size))
+                _vote(hist, o0[sl], o1[sl], m0[sl], m1[sl])
+    if soft_bin % 2:
+        border_normalize(hist)
+    return hist
+
+
+def _vote(hist: np.ndarray, b0: np.ndarray, b1: np.ndarray, v0: np.ndarray, v1: np.ndarray) -> None:
+    """Add ``v0`` to orientation ``b0`` and ``v1`` to ``b1`` of every cell (``b0 != b1``, so one term each)."""
+    zero = _F(0)
+    for k in range(hist.shape[0]):
+        hist[k] += np.where(b0 == k, v0, zero) + np.where(b1 == k, v1, zero)
+
+
+def soft_bin_coords(n: int, bin_size: int, rows: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Per pixel along one axis: the first of its two cells (-1 = none) and the offset ``d`` into it (float32).
+
+    The C code forms the cell coordinate ``(i + 0.5)/bin - 0.5`` as a float32 running sum; the first cell is -1
+    for a negative coordinate (columns) or for the first ``bin // 2`` rows, else the truncated coordinate.
+    """
+    s_inv = _F(1) / _F(bin_size)
+    u = (_F(0) + _F(0.5)) * s_inv - _F(0.5)
+    first = np.empty(n, np.int64)
+    d = np.empty(n, np.float32)
+    for i in range(n):
+        lead = i < bin_size // 2 if rows else u < 0
+        first[i] = -1 if lead else int(u)
+        d[i] = u - _F(first[i])
+        u = u + s_inv
+    return first, d
+
+
+def _taps(first: np.ndarray, nb: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For each cell: its contributing pixels in increasing order, whether each is the pixel's second cell,
+    and a validity mask; as ``(nb, K)`` arrays (padding taps point at pixel 0 and are invalid)."""
+    lists: list[list[tuple[int, int]]] = [[] for _ in range(nb)]
+    for i, f in enumerate(first.tolist()):
+        for second in (0, 1):
+            if 0 <= f + second < nb:
+                lists[f + second].append((i, second))
+    k = max(len(t) for t in lists)
+    pix = np.zeros((nb, k), np.int64)
+    sec = np.zeros((nb, k), bool)
+    valid = np.zeros((nb, k), bool)
+    for c, taps in enumerate(lists):
+        for j, (i, second) in enumerate(taps):
+            pix[c, j], sec[c, j], valid[c, j] = i, second, True
+    return pix, sec, valid
+
+
+def _soft_hist(o0: np.ndarray, o1: np.ndarray, m0: np.ndarray, m1: np.ndarray, bin_size: int,
+               n_orients: int) -> np.ndarray:
+    """Trilinear votes (softBin odd, bin > 1): every cell sums its pixels' ``weight * M`` column by column.
+
+    Weights ``((1-dx)-dy)+dx*dy``, ``dy-dx*dy``, ``dx-dx*dy``, ``dx*dy`` (float32, as the C code) for the cells
+    (first, first), (first, second row), (second col, first), (second, second). Padding taps add +0, which
+    leaves the float32 sums unchanged (all votes are >= +0).
+    """
+    h0, w0 = m0.shape
+    hb, wb = h0 // bin_size, w0 // bin_size
+    x_first, dx = soft_bin_coords(w0, bin_size, rows=False)
+    y_first, dy = soft_bin_coords(h0, bin_size, rows=True)
+    xp, x_sec, x_ok = _taps(x_first, wb)
+    yp, y_sec, y_ok = _taps(y_first, hb)
     hist = np.zeros((n_orients, hb, wb), np.float32)
     zero = _F(0)
-    for dx in range(bin_size):
-        for dy in range(bin_size):
-            sl = (slice(dy, h0, bin_size), slice(dx, w0, bin_size))
-            b0, b1, v0, v1 = o0[sl], o1[sl], m0[sl], m1[sl]
-            for k in range(n_orients):
-                hist[k] += np.where(b0 == k, v0, zero) + np.where(b1 == k, v1, zero)
+    for jx in range(xp.shape[1]):
+        cx = xp[:, jx]
+        ddx = dx[cx][None, :]
+        for jy in range(yp.shape[1]):
+            cy = yp[:, jy]
+            ddy = dy[cy][:, None]
+            p = ddx * ddy
+            right, bottom = x_sec[None, :, jx], y_sec[:, jy, None]
+            wt = np.where(right, np.where(bottom, p, ddx - p), np.where(bottom, ddy - p, ((_F(1) - ddx) - ddy) + p))
+            wt = np.where(x_ok[None, :, jx] & y_ok[:, jy, None], wt, zero)
+            sl = (cy[:, None], cx[None, :])
+            _vote(hist, o0[sl], o1[sl], wt * m0[sl], wt * m1[sl])
     return hist
+
+
+def border_normalize(hist: np.ndarray) -> None:
+    """Odd softBin: border cells get 7/8 of the interior weight, so scale column 0, row 0, the last column and
+    the last row by ``8.0f/7.0f``, in that order (corners twice, sequentially), in place."""
+    f = _F(8.0) / _F(7.0)
+    hist[:, :, 0] *= f
+    hist[:, 0, :] *= f
+    hist[:, :, -1] *= f
+    hist[:, -1, :] *= f

@@ -1,13 +1,16 @@
 """ACF detector models: the :class:`AcfModel` dataclass, toolbox ``.mat`` loading and pdnav's native format.
 
 Native format (``.npz``, written by :func:`save_model`): the classifier arrays ``fids, thrs, child, hs, weights,
-depth`` (toolbox layout: nodes x trees), ``errs, losses`` (per tree), and ``meta``, a JSON string::
+depth`` (toolbox layout: nodes x trees), ``errs, losses`` (per tree), for LDCF models ``filters`` (float32
+``w x w x channels x n_filters``, the toolbox's ``opts.filters``), and ``meta``, a JSON string::
 
-    {"format": "pdnav-acf", "format_version": 1, "opts": DetectorOptions.to_dict(), "tree_depth": 2,
+    {"format": "pdnav-acf", "format_version": 2, "opts": DetectorOptions.to_dict(), "tree_depth": 2,
      "n_features": 5120, "info": {... free-form, e.g. training log summary ...}}
 
+Version 2 added ``opts.pyramid.chns.soft_bin``, ``opts.n_filters`` and the ``filters`` array (and fractional
+``model_ds``/``min_ds``); version-1 files (plain ACF) are read with those at their defaults.
 :func:`load_model` validates everything (format tag, version, array presence, dtypes and shapes, feature indices
-in range, the tree layout) and raises :class:`~pdnav_core.errors.ModelFormatError` naming the problem.
+in range, the tree layout, the filters) and raises :class:`~pdnav_core.errors.ModelFormatError` naming the problem.
 """
 
 from __future__ import annotations
@@ -24,7 +27,8 @@ from pdnav_core.acf.options import ChnsOptions, DetectorOptions, NmsOptions, Pyr
 from pdnav_core.errors import DataNotFoundError, ModelFormatError
 
 FORMAT_NAME = "pdnav-acf"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
 _NODE_ARRAYS = {"fids": np.uint32, "thrs": np.float32, "child": np.uint32, "hs": np.float32,
                 "weights": np.float32, "depth": np.uint32}
 _TREE_ARRAYS = {"errs": np.float64, "losses": np.float64}
@@ -32,15 +36,18 @@ _TREE_ARRAYS = {"errs": np.float64, "losses": np.float64}
 
 @dataclass
 class AcfModel:
-    """One ACF detector: options plus boosted depth-limited trees in the toolbox ``clf`` layout.
+    """One ACF (or LDCF) detector: options plus boosted trees in the toolbox ``clf`` layout.
 
     Node arrays have shape ``(n_nodes, n_trees)`` (one column per tree, nodes breadth first):
     ``fids`` uint32 feature index (0-based) tested at each node, ``thrs`` float32 threshold ("left" means
     feature < threshold), ``child`` uint32 1-based left child (right = left + 1, 0 at leaves), ``hs`` float32
     node output (leaf values are summed by the cascade), ``weights`` float32 training weight per node,
     ``depth`` uint32 node depth. ``errs``/``losses`` (n_trees,) float64 are informational.
-    ``tree_depth`` is 2 when every leaf is at depth 2 (fast path), else 0 (general tree walk).
-    Features index the ``(h/shrink) x (w/shrink) x 10`` window of ``opts.model_ds_pad`` in column-major order.
+    ``tree_depth`` is 2 when every leaf is at depth 2 (fast path), else 0 (general tree walk, trees of any
+    depth; unused node slots are never reached). The number of trees is the number of columns of ``fids``.
+    ``filters`` (LDCF only, else None) is the toolbox's ``opts.filters``: float32 ``w x w x C x n_filters``
+    convolution kernels applied to every pyramid level before the cascade (spec §C9).
+    Features index the ``opts.window_cells x opts.cascade_channels`` window in column-major order.
     """
 
     opts: DetectorOptions
@@ -54,6 +61,7 @@ class AcfModel:
     losses: np.ndarray = field(default_factory=lambda: np.zeros(0))
     tree_depth: int = 2
     info: dict[str, Any] = field(default_factory=dict)
+    filters: np.ndarray | None = None
 
     @property
     def n_trees(self) -> int:
@@ -61,15 +69,16 @@ class AcfModel:
 
     @property
     def n_features(self) -> int:
-        s = self.opts.pyramid.chns.shrink
-        return (self.opts.model_ds_pad[0] // s) * (self.opts.model_ds_pad[1] // s) * self.opts.pyramid.chns.n_channels
+        rows, cols = self.opts.window_cells
+        return rows * cols * self.opts.cascade_channels
 
     @classmethod
     def from_clf(cls, clf: Any, n_oct_up: int = 0, casc_thr: float = -1.0, info: dict | None = None,
-                 opts: DetectorOptions | None = None) -> "AcfModel":
+                 opts: DetectorOptions | None = None, filters: np.ndarray | None = None) -> "AcfModel":
         """Wrap a trained classifier (any object with the toolbox ``clf`` fields) with detection options.
 
         ``opts`` defaults to the toolbox INRIA options; ``n_oct_up`` and ``casc_thr`` override them.
+        ``filters`` are LDCF filters (``opts.n_filters`` must match their last axis).
         """
         opts = opts or DetectorOptions()
         opts = replace(opts, casc_thr=float(casc_thr), pyramid=replace(opts.pyramid, n_oct_up=int(n_oct_up)))
@@ -77,7 +86,7 @@ class AcfModel:
             opts=opts, fids=np.asarray(clf.fids), thrs=np.asarray(clf.thrs), child=np.asarray(clf.child),
             hs=np.asarray(clf.hs), weights=np.asarray(clf.weights), depth=np.asarray(clf.depth),
             errs=np.asarray(getattr(clf, "errs", np.zeros(0))), losses=np.asarray(getattr(clf, "losses", np.zeros(0))),
-            info=dict(info or {}),
+            info=dict(info or {}), filters=filters,
         )
         model.tree_depth = complete_tree_depth(model.child, model.depth)
         model.validate()
@@ -112,6 +121,23 @@ class AcfModel:
             raise ModelFormatError("ACF model child indices are out of range or do not point forward")
         if self.tree_depth not in (0, 2) or (self.tree_depth == 2 and complete_tree_depth(self.child, self.depth) != 2):
             raise ModelFormatError(f"ACF model tree_depth {self.tree_depth} does not match its trees")
+        self._validate_filters()
+
+    def _validate_filters(self) -> None:
+        """``filters`` must be present exactly for LDCF options, float32 ``w x w x C x n_filters`` and finite."""
+        n, f = self.opts.n_filters, self.filters
+        if f is None:
+            if n:
+                raise ModelFormatError(f"ACF model options have n_filters {n} but the model has no filters")
+            return
+        want = f"float32 w x w x {self.opts.pyramid.chns.n_channels} x {n}"
+        if not isinstance(f, np.ndarray) or f.dtype != np.float32 or f.ndim != 4:
+            raise ModelFormatError(f"ACF model filters must be {want}, got {getattr(f, 'dtype', type(f))} "
+                                   f"{getattr(f, 'shape', '')}")
+        if n == 0 or f.shape[0] != f.shape[1] or f.shape[0] < 1 or f.shape[2:] != (self.opts.pyramid.chns.n_channels, n):
+            raise ModelFormatError(f"ACF model filters have shape {f.shape}, expected {want}")
+        if not np.isfinite(f).all():
+            raise ModelFormatError("ACF model filters contain NaN/inf")
 
     def cascade_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``fids, thrs, hs, child`` transposed to contiguous ``(n_trees, n_nodes)`` for the cascade kernel."""
@@ -138,36 +164,48 @@ def _opts_from_mat(o: Any) -> DetectorOptions:
         unsupported.append("disabled gradient channels")
     if int(pc.pGradMag.colorChn) != 0 or int(pc.pGradMag.full) != 0:
         unsupported.append("pGradMag.colorChn/full other than 0")
-    if int(pc.pGradHist.softBin) != 0 or int(pc.pGradHist.useHog) != 0:
-        unsupported.append("pGradHist.softBin/useHog other than 0")
+    if int(pc.pGradHist.softBin) not in (0, 1):
+        unsupported.append(f"pGradHist.softBin {int(pc.pGradHist.softBin)} (only 0 and 1)")
+    if int(pc.pGradHist.useHog) != 0:
+        unsupported.append("pGradHist.useHog other than 0")
     if np.size(pc.pCustom) > 0:
         unsupported.append("custom channels")
-    if np.size(o.filters) > 0:
-        unsupported.append("LDCF filters")
     if unsupported:
         raise ModelFormatError("toolbox model uses options this port does not implement: " + "; ".join(unsupported))
     shrink = int(pc.shrink)
     bin_size = int(pc.pGradHist.binSize) if np.size(pc.pGradHist.binSize) else shrink
     chns = ChnsOptions(shrink=shrink, color_smooth=float(pc.pColor.smooth), norm_rad=int(pc.pGradMag.normRad),
                        norm_const=float(pc.pGradMag.normConst), n_orients=int(pc.pGradHist.nOrients),
-                       bin_size=bin_size)
+                       bin_size=bin_size, soft_bin=int(pc.pGradHist.softBin))
     lambdas = np.atleast_1d(np.asarray(p.lambdas, float))
     if lambdas.size != 3:
         raise ModelFormatError(f"toolbox model lambdas must have 3 values, got {lambdas}")
     pyr = PyramidOptions(chns=chns, n_per_oct=int(p.nPerOct), n_oct_up=int(p.nOctUp), n_approx=int(p.nApprox),
                          lambdas=tuple(float(v) for v in lambdas), pad=tuple(int(v) for v in np.ravel(p.pad)),
-                         min_ds=tuple(int(v) for v in np.ravel(p.minDs)), smooth=float(p.smooth))
+                         min_ds=tuple(float(v) for v in np.ravel(p.minDs)), smooth=float(p.smooth))
     nms = NmsOptions(type=str(o.pNms.type), overlap=float(o.pNms.overlap), ovr_dnm=str(o.pNms.ovrDnm))
-    return DetectorOptions(pyramid=pyr, nms=nms, model_ds=tuple(int(v) for v in np.ravel(o.modelDs)),
+    return DetectorOptions(pyramid=pyr, nms=nms, model_ds=tuple(float(v) for v in np.ravel(o.modelDs)),
                            model_ds_pad=tuple(int(v) for v in np.ravel(o.modelDsPad)), stride=int(o.stride),
-                           casc_thr=float(o.cascThr), casc_cal=float(o.cascCal))
+                           casc_thr=float(o.cascThr), casc_cal=float(o.cascCal),
+                           n_filters=_toolbox_filters(o, chns.n_channels).shape[3] if np.size(o.filters) else 0)
+
+
+def _toolbox_filters(o: Any, n_channels: int) -> np.ndarray:
+    """``opts.filters`` as float32 ``w x w x n_channels x n_filters`` (squeeze_me drops a trailing 1)."""
+    f = np.asarray(o.filters)
+    if f.dtype != np.float32 or f.ndim not in (3, 4) or f.shape[2] != n_channels or f.shape[0] != f.shape[1]:
+        raise ModelFormatError(f"toolbox opts.filters must be single w x w x {n_channels} x n, got {f.dtype} {f.shape}")
+    return f.reshape(f.shape[0], f.shape[1], n_channels, -1)
 
 
 def load_toolbox_model(path: str | Path) -> AcfModel:
-    """Load a toolbox ``*Detector.mat`` (e.g. ``AcfInriaDetector.mat``).
+    """Load a toolbox ``*Detector.mat``: ``AcfInriaDetector``, ``AcfCaltech+Detector``, ``LdcfInriaDetector``,
+    ``LdcfCaltechDetector``.
 
     Uses ``mat_dtype=True``: MATLAB stores integer-valued doubles as uint8/uint16, and without it
-    ``(modelDsPad-modelDs)/2-pad`` would wrap around in uint8 (spec §1.1).
+    ``(modelDsPad-modelDs)/2-pad`` would wrap around in uint8 (spec §1.1). The tree count is the number of
+    columns of ``clf.fids`` (LdcfCaltech: 4028, its boosting stopped early); ``errs``/``losses`` keep the
+    planned ``nWeak`` entries there (zero after the last tree) and are cut to the trees (spec §C1.3).
     """
     import scipy.io
 
@@ -186,9 +224,11 @@ def load_toolbox_model(path: str | Path) -> AcfModel:
         c = det.clf
         arrays = {name: np.atleast_2d(np.asarray(getattr(c, name))).astype(dtype, copy=False)
                   for name, dtype in _NODE_ARRAYS.items()}
-        model = AcfModel(opts=opts, **arrays, errs=np.ravel(np.asarray(c.errs, np.float64)),
-                         losses=np.ravel(np.asarray(c.losses, np.float64)),
-                         info={"source": str(path), "name": str(getattr(det.opts, "name", ""))})
+        n_trees = arrays["fids"].shape[1]
+        model = AcfModel(opts=opts, **arrays, errs=np.ravel(np.asarray(c.errs, np.float64))[:n_trees],
+                         losses=np.ravel(np.asarray(c.losses, np.float64))[:n_trees],
+                         info={"source": str(path), "name": str(getattr(det.opts, "name", ""))},
+                         filters=_toolbox_filters(det.opts, opts.pyramid.chns.n_channels) if opts.n_filters else None)
     except AttributeError as exc:
         raise ModelFormatError(f"{path} is not an ACF detector: missing field ({exc})") from exc
     model.tree_depth = 2 if int(np.asarray(c.treeDepth)) == 2 else 0
@@ -205,6 +245,8 @@ def save_model(path: str | Path, model: AcfModel) -> Path:
     meta = {"format": FORMAT_NAME, "format_version": FORMAT_VERSION, "opts": model.opts.to_dict(),
             "tree_depth": model.tree_depth, "n_features": model.n_features, "info": model.info}
     arrays = {name: getattr(model, name) for name in (*_NODE_ARRAYS, *_TREE_ARRAYS)}
+    if model.filters is not None:
+        arrays["filters"] = model.filters
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("wb") as f:
         np.savez_compressed(f, meta=np.array(json.dumps(meta, sort_keys=True)), **arrays)
@@ -229,9 +271,9 @@ def load_model(path: str | Path) -> AcfModel:
         raise ModelFormatError(f"{path}: metadata is not valid JSON: {exc}") from exc
     if not isinstance(meta, dict) or meta.get("format") != FORMAT_NAME:
         raise ModelFormatError(f"{path}: not a {FORMAT_NAME} model (format {meta.get('format') if isinstance(meta, dict) else meta!r})")
-    if meta.get("format_version") != FORMAT_VERSION:
+    if meta.get("format_version") not in READABLE_VERSIONS:
         raise ModelFormatError(f"{path}: format version {meta.get('format_version')!r} is not supported "
-                               f"(this pdnav reads version {FORMAT_VERSION})")
+                               f"(this pdnav reads versions {', '.join(map(str, READABLE_VERSIONS))})")
     missing = [k for k in (*_NODE_ARRAYS, *_TREE_ARRAYS) if k not in contents]
     if missing:
         raise ModelFormatError(f"{path}: missing arrays {missing}")
@@ -239,7 +281,8 @@ def load_model(path: str | Path) -> AcfModel:
         raise ModelFormatError(f"{path}: metadata lacks 'opts' or 'tree_depth'")
     model = AcfModel(opts=DetectorOptions.from_dict(meta["opts"]),
                      **{k: contents[k] for k in (*_NODE_ARRAYS, *_TREE_ARRAYS)},
-                     tree_depth=int(meta["tree_depth"]), info=dict(meta.get("info") or {}))
+                     tree_depth=int(meta["tree_depth"]), info=dict(meta.get("info") or {}),
+                     filters=contents.get("filters"))
     model.validate()
     if meta.get("n_features") != model.n_features:
         raise ModelFormatError(f"{path}: n_features {meta.get('n_features')} does not match the options ({model.n_features})")

@@ -1,9 +1,12 @@
 """The detector options this port supports, with the toolbox defaults of ``AcfInriaDetector.mat`` (spec §1.2).
 
 Field names follow the toolbox (``opts.pPyramid.pChns.*``, ``opts.pPyramid.*``, ``opts.*``) in snake case.
-Settings the toolbox offers but this port does not implement (custom channels, HOG normalisation, soft spatial
-binning, full orientations, a single colour channel for the gradient, LDCF filters, other colour spaces) are
-rejected when a model is loaded, so a model never runs with options that are silently ignored.
+The Caltech models' options (ACF_SPEC_CALTECH.md: shrink 2, ``pColor.smooth`` 0, ``pGradHist.softBin`` 1, pad
+[8 6], fractional ``modelDs``/``minDs``) are plain values here; LDCF's ``opts.filters`` are an array of the model
+(:class:`pdnav_core.acf.model.AcfModel`), described by ``n_filters``. Settings the toolbox offers but this port
+does not implement (custom channels, HOG normalisation, softBin other than 0 and 1, full orientations, a single
+colour channel for the gradient, other colour spaces) are rejected when a model is loaded, so a model never runs
+with options that are silently ignored.
 """
 
 from __future__ import annotations
@@ -24,6 +27,8 @@ class ChnsOptions:
     norm_const: float = 0.005  # pGradMag.normConst: added to the smoothed magnitude before dividing
     n_orients: int = 6  # pGradHist.nOrients: orientation bins over [0, pi)
     bin_size: int = 4  # pGradHist.binSize: histogram cell size (toolbox default: = shrink)
+    soft_bin: int = 0  # pGradHist.softBin: 0 = a pixel votes into its own cell only; 1 = also bilinearly into
+    #                    the 4 nearest cells (trilinear with the orientation interpolation; spec §C5.1)
 
     @property
     def n_channels(self) -> int:
@@ -41,7 +46,7 @@ class PyramidOptions:
     n_approx: int = 7  # approximated scales between two computed ones (power law with ``lambdas``)
     lambdas: tuple[float, float, float] = (0.0, 0.11579, 0.11579)  # power-law exponents: colour, magnitude, histogram
     pad: tuple[int, int] = (16, 12)  # pixels added (rows top+bottom, cols left+right) at every scale
-    min_ds: tuple[int, int] = (100, 41)  # smallest image size (h, w) considered
+    min_ds: tuple[float, float] = (100.0, 41.0)  # smallest image size (h, w) considered (Caltech: 50 x 20.5)
     smooth: float = 1.0  # convTri radius applied to every channel at every scale
 
 
@@ -60,11 +65,28 @@ class DetectorOptions:
 
     pyramid: PyramidOptions = field(default_factory=PyramidOptions)
     nms: NmsOptions = field(default_factory=NmsOptions)
-    model_ds: tuple[int, int] = (100, 41)  # object size (h, w) in pixels
+    model_ds: tuple[float, float] = (100.0, 41.0)  # object size (h, w) in pixels (Caltech: 50 x 20.5)
     model_ds_pad: tuple[int, int] = (128, 64)  # window size (h, w) in pixels, object plus context
-    stride: int = 4  # window step in pixels (a multiple of shrink)
+    stride: int = 4  # window step in pixels (a multiple of the cascade's shrink)
     casc_thr: float = -1.0  # soft-cascade rejection threshold (a window is dropped once its score <= casc_thr)
     casc_cal: float = 0.005  # constant added to all tree outputs at training time (already in the model's hs)
+    n_filters: int = 0  # LDCF filter banks (opts.filters is w x w x channels x n_filters); 0 = plain ACF
+
+    @property
+    def cascade_shrink(self) -> int:
+        """Cell size of what the cascade scans: shrink, doubled by LDCF's halving after the filters (§C2)."""
+        return self.pyramid.chns.shrink * (2 if self.n_filters else 1)
+
+    @property
+    def cascade_channels(self) -> int:
+        """Channels the cascade scans: the pyramid's, times the filter banks for LDCF (§C9.1)."""
+        return self.pyramid.chns.n_channels * max(1, self.n_filters)
+
+    @property
+    def window_cells(self) -> tuple[int, int]:
+        """The scanned window ``model_ds_pad`` in cascade cells (rows, cols)."""
+        s = self.cascade_shrink
+        return self.model_ds_pad[0] // s, self.model_ds_pad[1] // s
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able dict (tuples become lists)."""
@@ -78,10 +100,10 @@ class DetectorOptions:
             chns = ChnsOptions(**p.pop("chns"))
             p["lambdas"] = tuple(float(v) for v in p["lambdas"])
             p["pad"] = tuple(int(v) for v in p["pad"])
-            p["min_ds"] = tuple(int(v) for v in p["min_ds"])
+            p["min_ds"] = tuple(float(v) for v in p["min_ds"])
             pyr = PyramidOptions(chns=chns, **p)
             rest = {k: v for k, v in d.items() if k not in ("pyramid", "nms")}
-            rest["model_ds"] = tuple(int(v) for v in rest["model_ds"])
+            rest["model_ds"] = tuple(float(v) for v in rest["model_ds"])
             rest["model_ds_pad"] = tuple(int(v) for v in rest["model_ds_pad"])
             opts = DetectorOptions(pyramid=pyr, nms=NmsOptions(**d["nms"]), **rest)
         except (KeyError, TypeError, ValueError) as exc:
@@ -97,10 +119,17 @@ class DetectorOptions:
             problems.append("shrink, bin_size and n_orients must be >= 1")
         if c.bin_size != c.shrink:
             problems.append(f"bin_size {c.bin_size} != shrink {c.shrink} (histogram would need resampling)")
-        if self.stride % c.shrink:
-            problems.append(f"stride {self.stride} is not a multiple of shrink {c.shrink}")
-        if any(v % c.shrink for v in self.model_ds_pad):
-            problems.append(f"model_ds_pad {self.model_ds_pad} is not a multiple of shrink {c.shrink}")
+        if c.soft_bin not in (0, 1):
+            problems.append(f"soft_bin {c.soft_bin} (only 0 and 1 are implemented)")
+        if self.n_filters < 0:
+            problems.append(f"n_filters {self.n_filters} < 0")
+        cs = self.cascade_shrink
+        if self.stride % cs:
+            problems.append(f"stride {self.stride} is not a multiple of the cascade's shrink {cs}")
+        if any(v % cs for v in self.model_ds_pad):
+            problems.append(f"model_ds_pad {self.model_ds_pad} is not a multiple of the cascade's shrink {cs}")
+        if any(v <= 0 for v in (*self.model_ds, *p.min_ds)):
+            problems.append(f"model_ds {self.model_ds} and min_ds {p.min_ds} must be positive")
         if any(v % c.shrink for v in p.pad):
             problems.append(f"pad {p.pad} is not a multiple of shrink {c.shrink}")
         if p.n_per_oct < 1 or p.n_approx < 0 or p.n_oct_up < 0:

@@ -1,0 +1,74 @@
+"""LDCF: the decorrelating filters of every pyramid level and the 2x halving after them (spec §C9), numpy reference.
+
+acfDetect convolves each level (``C x h x w``) with ``n_filters`` banks of ``w x w`` kernels, one per channel
+(output channel ``j`` = input channel ``j mod C`` with bank ``j div C``), as MATLAB ``conv2(·, K, 'same')``, then
+halves the ``C*n_filters``-channel result with ``imResample(·, 0.5)``. The reference build evaluates the
+convolution as BLAS ``saxpy`` updates with fused multiply-adds, in one order (source column ascending, then
+source row descending): the only FMA in the whole detector. Here the FMA is computed exactly in float64
+(:func:`fma32`); the numba path (``fast.ldcf_planes``) uses the hardware/LLVM ``fma`` instead.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pdnav_core.acf.pyramid import matlab_round
+from pdnav_core.acf.resample import resample_planes
+
+_F = np.float32
+
+
+def fma32(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """``fmaf(a, b, c)`` on float32 arrays: ``a*b + c`` rounded once to float32.
+
+    ``a*b`` is exact in float64; the float64 sum ``s`` and its exact error ``e`` (TwoSum) give ``a*b + c``
+    rounded to odd (``s`` moved one float64 ulp towards ``e`` when inexact and even), which then rounds to
+    float32 correctly (53 >= 24 + 2 bits), so no double-rounding error can occur.
+    """
+    p = a.astype(np.float64) * b.astype(np.float64)
+    c64 = c.astype(np.float64)
+    s = p + c64
+    bb = s - p
+    e = (p - (s - bb)) + (c64 - bb)
+    bits = s.view(np.int64)
+    to_odd = (e != 0) & ((bits & 1) == 0)
+    s = np.where(to_odd, np.nextafter(s, np.where(e > 0, np.inf, -np.inf)), s)
+    return s.astype(np.float32)
+
+
+def conv2_same_fma(x: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """MATLAB ``conv2(x, k, 'same')`` of one float32 plane as the reference computes it (spec §C9.2).
+
+    ``D[r, s] = sum_{u, v} k[u, v] * x[r + o - u, s + o - v]`` with ``o = w // 2``, zero outside ``x``; the terms
+    are fused in the order ``v = w-1 .. 0`` (outer), ``u = 0 .. w-1`` (inner), starting from +0. Terms outside
+    ``x`` are added as ``k * 0``, which leaves the sum's bits unchanged (it never becomes -0).
+    """
+    kw = k.shape[0]
+    o = kw // 2
+    h, w = x.shape
+    xp = np.zeros((h + 2 * o, w + 2 * o), np.float32)
+    xp[o:o + h, o:o + w] = x
+    acc = np.zeros((h, w), np.float32)
+    for v in range(kw - 1, -1, -1):
+        for u in range(kw):
+            r0, c0 = 2 * o - u, 2 * o - v
+            acc = fma32(np.full((h, w), k[u, v], np.float32), xp[r0:r0 + h, c0:c0 + w], acc)
+    return acc
+
+
+def halved_size(h: int, w: int) -> tuple[int, int]:
+    """``imResample(·, 0.5)`` target size: MATLAB ``round`` of half of each side (121 -> 61)."""
+    return int(matlab_round(0.5 * h)), int(matlab_round(0.5 * w))
+
+
+def ldcf_planes(level: np.ndarray, filters: np.ndarray) -> np.ndarray:
+    """One pyramid level ``(C, h, w)`` -> the ``(C*n, round(h/2), round(w/2))`` float32 array the cascade scans.
+
+    ``filters`` is the toolbox's ``opts.filters``, ``w x w x C x n`` (MATLAB index order).
+    """
+    n_chn, h, w = level.shape
+    n_filters = filters.shape[3]
+    out = np.empty((n_chn * n_filters, h, w), np.float32)
+    for j in range(n_chn * n_filters):
+        out[j] = conv2_same_fma(level[j % n_chn], filters[:, :, j % n_chn, j // n_chn])
+    return resample_planes(out, *halved_size(h, w), 1.0)
