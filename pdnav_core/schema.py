@@ -34,6 +34,14 @@ DEFAULT_MAX_PIXELS = 4096 * 2160
 """Largest frame (width x height) decoded by default: DCI 4K, so UHD 3840x2160 cameras fit."""
 DEFAULT_MAX_BOXES = 500
 """Most boxes accepted in one proposals or detections message by default (far above a crowded real frame)."""
+MAX_LIST_ITEMS = 10_000
+"""Most entries of a list field (``skipped`` numbers, plan waypoints), refused past it before conversion."""
+MAX_TRACKS = 1_000
+"""Most tracks in one Tracks message (the planner costs grow with each person)."""
+MAX_CAMERAS = 64
+"""Most cameras whose state one service keeps (per-camera accounting, publishers, calibrations)."""
+MAX_MAP_ENTRIES = 1_000
+"""Most entries of a map field (timings, counters, error kinds, latency stages)."""
 ENCODINGS = ("jpeg", "bgr8")
 _NAME_RE = re.compile(r"^[A-Za-z0-9_.\-]+$")
 
@@ -48,7 +56,7 @@ class SchemaError(InputError):
 
 class LimitError(SchemaError):
     """A message over a configured bound, or whose image disagrees with its declared size; counted by ``reason``:
-    ``frame_too_large``, ``frame_size_mismatch``, ``too_many_boxes`` or ``box_outside``."""
+    ``frame_too_large``, ``frame_size_mismatch``, ``too_many_boxes``, ``too_many_items``, ``too_many_cameras`` or ``box_outside``."""
 
     def __init__(self, reason: str, message: str) -> None:
         super().__init__(message)
@@ -139,33 +147,50 @@ def _check_vector(value: Any, where: str) -> np.ndarray:
     return np.array([_check_float(v, f"{where}[{i}]") for i, v in enumerate(value)], dtype=np.float64)
 
 
+def _check_len(value: Any, limit: int, where: str) -> None:
+    """Refuse a list or map of more than ``limit`` entries before any of them is converted."""
+    if len(value) > limit:
+        raise LimitError("too_many_items", f"{where}: {len(value)} entries, more than the limit of {limit}")
+
+
+def _check_points(value: Any, where: str) -> np.ndarray:
+    if isinstance(value, (list, tuple, np.ndarray)):
+        _check_len(value, MAX_LIST_ITEMS, where)
+    return _check_matrix(value, where, 2)
+
+
 def _check_int_list(value: Any, where: str) -> list[int]:
     if not isinstance(value, list):
         raise SchemaError(f"{where}: expected a list of integers, got {type(value).__name__}")
+    _check_len(value, MAX_LIST_ITEMS, where)
     return [_check_int(v, f"{where}[{i}]") for i, v in enumerate(value)]
 
 
 def _check_float_map(value: Any, where: str) -> dict[str, float]:
     if not isinstance(value, dict):
         raise SchemaError(f"{where}: expected a map of name to number, got {type(value).__name__}")
+    _check_len(value, MAX_MAP_ENTRIES, where)
     return {_check_str(k, f"{where} key"): _check_float(v, f"{where}[{k!r}]") for k, v in value.items()}
 
 
 def _check_int_map(value: Any, where: str) -> dict[str, int]:
     if not isinstance(value, dict):
         raise SchemaError(f"{where}: expected a map of name to integer, got {type(value).__name__}")
+    _check_len(value, MAX_MAP_ENTRIES, where)
     return {_check_str(k, f"{where} key"): _check_int(v, f"{where}[{k!r}]") for k, v in value.items()}
 
 
 def _check_latency(value: Any, where: str) -> dict[str, dict[str, float]]:
     if not isinstance(value, dict):
         raise SchemaError(f"{where}: expected a map of stage to {{p50, p99, mean}}, got {type(value).__name__}")
+    _check_len(value, MAX_MAP_ENTRIES, where)
     return {_check_str(k, f"{where} key"): _check_float_map(v, f"{where}[{k!r}]") for k, v in value.items()}
 
 
 def _check_tracks(value: Any, where: str) -> list[Track]:
     if not isinstance(value, list):
         raise SchemaError(f"{where}: expected a list of track maps, got {type(value).__name__}")
+    _check_len(value, MAX_TRACKS, where)
     return [Track.from_wire(item, f"{where}[{i}]") for i, item in enumerate(value)]
 
 
@@ -216,7 +241,7 @@ _VALIDATORS = {
     "int": _check_int,
     "float": _check_float,
     "bytes": _check_bytes,
-    "points": lambda v, w: _check_matrix(v, w, 2),
+    "points": lambda v, w: _check_points(v, w),
     "vector": _check_vector,
     "matrix3": lambda v, w: _check_matrix(v, w, 3, 3),
     "matrix2": lambda v, w: _check_matrix(v, w, 2, 2),

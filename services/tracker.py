@@ -15,7 +15,8 @@ import argparse
 import threading
 import time
 
-from pdnav_core.schema import CameraInfo, Detections, RobotPose, Track, Tracks, check_camera_key
+from pdnav_core.schema import (MAX_CAMERAS, CameraInfo, Detections, LimitError, RobotPose, Track, Tracks,
+                               check_camera_key)
 from services.common import ServiceRuntime, add_common_args
 from services.reorder import SeqReorder
 
@@ -50,6 +51,9 @@ def serve(args: argparse.Namespace) -> int:
         check_camera_key(rt.keys, key, info)
         with lock:
             if info.camera not in tracker.calibrations:
+                if len(tracker.calibrations) >= MAX_CAMERAS:  # real cameras' calibrations are never evicted
+                    raise LimitError("too_many_cameras", f"{key}: {MAX_CAMERAS} cameras known already, "
+                                                         f"calibration of {info.camera!r} refused")
                 rt.log.info("calibration of camera %s received", info.camera)
             tracker.calibrations[info.camera] = calibration_from_dict(info.to_calibration_dict(),
                                                                       f"camera_info {info.camera}")

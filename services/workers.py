@@ -19,10 +19,11 @@ from __future__ import annotations
 import argparse
 import threading
 import time
+from collections import OrderedDict
 from typing import Any, Sequence
 
 from pdnav_core.errors import ConfigError
-from pdnav_core.schema import check_camera_key
+from pdnav_core.schema import MAX_CAMERAS, check_camera_key
 from services.common import SeqGaps, ServiceRuntime
 
 JOIN_SETTLE_S = 0.5
@@ -65,7 +66,8 @@ class Share:
         self.ring = args.ring or (4 if self.auto else 2 * self.k)
         self.patience = patience if args.gap_patience is None else args.gap_patience
         self.gaps = SeqGaps(stride=self.k, patience=self.patience)
-        self._reported: dict[str, set[int]] = {}  # per camera: numbers upstream said it lost
+        self._reported: OrderedDict[str, set[int]] = OrderedDict()  # per camera, least recently seen first:
+        # numbers upstream said it lost
         self._members: set[str] = set()
         self._lock = threading.Lock()
         self._settle_until = 0.0
@@ -121,16 +123,33 @@ class Share:
             missed = set(self.gaps.update(camera, seq))
             restarted = self.gaps.restarts > restarts
             reported = self._reported.setdefault(camera, set())
+            self._reported.move_to_end(camera)
+            evicted = self._forget_oldest()
             reported.update(known)
             own = missed - reported
             reported.difference_update(missed)
-            reported.difference_update([s for s in reported if s < seq - SeqGaps.RESTART_GAP * self.k])
+            span = SeqGaps.RESTART_GAP * self.k  # numbers further from seq are never waited for: not kept
+            reported.difference_update([s for s in reported if abs(s - seq) > span])
         if own:
             rt.stats.count("dropped", len(own))
         if restarted:  # a restarted or renumbered source (SeqGaps), not lost frames
             rt.stats.count("restarted")
+        if evicted:
+            rt.stats.count("cameras_evicted", evicted)
         rt.stats.latency("input_age", time.time() - stamp)
         return sorted(own | set(known))
+
+
+    def _forget_oldest(self) -> int:
+        """Drop the state of the cameras heard of longest ago beyond MAX_CAMERAS, so that a flood of camera names
+        cannot grow a worker without bound; returns how many (lock held)."""
+        n = 0
+        while len(self._reported) > MAX_CAMERAS:
+            camera, _ = self._reported.popitem(last=False)
+            self.gaps.high.pop(camera, None)
+            self.gaps.pending.pop(camera, None)
+            n += 1
+        return n
 
 
 class StageOutput:
@@ -139,13 +158,16 @@ class StageOutput:
     def __init__(self, rt: ServiceRuntime, kind: str) -> None:
         self.rt = rt
         self.kind = kind
-        self._publishers: dict[str, Any] = {}
+        self._publishers: OrderedDict[str, Any] = OrderedDict()  # least recently used first
 
     def publish(self, msg: Any, stages: dict[str, float]) -> None:
         """Send ``msg`` (with ``camera`` and capture ``stamp``); ``stages`` are this stage's timings (s)."""
         pub = self._publishers.get(msg.camera)
         if pub is None:
             pub = self._publishers[msg.camera] = self.rt.data_publisher(self.rt.keys.cam(msg.camera, self.kind))
+            while len(self._publishers) > MAX_CAMERAS:
+                self._publishers.popitem(last=False)[1].undeclare()
+        self._publishers.move_to_end(msg.camera)
         pub.put(msg.encode())
         stats = self.rt.stats
         stats.count("processed")
