@@ -48,31 +48,53 @@ def _scan_depth2(flat, w_len, offs, thrs, leaves, height1, width1, step, casc_th
 
 
 @numba.njit(**_JIT)
-def _scan_general(flat, w_len, offs, thrs, hs, child, height1, width1, step, casc_thr):  # pragma: no cover - jitted
-    """Any tree shape: walk from the root (``child`` 1-based left child, 0 at leaves) as the C++ general case."""
-    n_trees = offs.shape[0]
+def _scan_walk(flat, w_len, offs, thrs, left, hs, depth, height1, width1, step, casc_thr):  # pragma: no cover - jitted
+    """Trees of any shape, walked a fixed ``depth`` steps: node ``k`` goes to ``left[k]`` (feature < threshold)
+    or ``left[k] + 1``; a leaf has ``left = k`` and threshold +inf, so it keeps the walk in place (features
+    are finite). The same leaf as the C++ general walk, without its data-dependent loop exit. ``offs``,
+    ``left`` (uint32: half the cache footprint of 64-bit indices), ``thrs``, ``hs`` are ``(T, S)``
+    (S node slots per tree)."""
+    n_trees, n_slots = offs.shape
+    offs_f, thrs_f, left_f, hs_f = offs.ravel(), thrs.ravel(), left.ravel(), hs.ravel()
     out_c = np.empty(height1 * width1, np.int64)
     out_r = np.empty(height1 * width1, np.int64)
     out_h = np.empty(height1 * width1, np.float32)
     m = 0
     for r in range(height1):
         for c in range(width1):
-            base = (r * step) * w_len + c * step
+            base = np.uint64((r * step) * w_len + c * step)
             h = np.float32(0.0)
+            tree = np.uint64(0)
             for t in range(n_trees):
-                k = 0
-                while child[t, k] != 0:
-                    right = 0 if flat[base + offs[t, k]] < thrs[t, k] else 1
-                    k = child[t, k] - 1 + right
-                h += hs[t, k]
+                k = tree
+                for _ in range(depth):
+                    right = np.uint64(not flat[base + np.uint64(offs_f[k])] < thrs_f[k])
+                    k = tree + np.uint64(left_f[k]) + right
+                h += hs_f[k]
                 if h <= casc_thr:
                     break
+                tree += np.uint64(n_slots)
             if h > casc_thr:
                 out_c[m] = c
                 out_r[m] = r
                 out_h[m] = h
                 m += 1
     return out_c[:m], out_r[:m], out_h[:m]
+
+
+def walk_tables(child: np.ndarray, thrs: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """For :func:`_scan_walk`: per-slot next-node base ``left`` (uint32; child-1 inside, the slot itself at
+    leaves), thresholds with +inf at leaves, and the largest leaf depth. ``child``/``thrs`` are ``(T, S)``."""
+    slots = np.arange(child.shape[1], dtype=np.int64)[None, :]
+    leaf = child == 0
+    left = np.where(leaf, slots, child.astype(np.int64) - 1).astype(np.uint32)
+    walk_thrs = np.where(leaf, np.float32(np.inf), thrs).astype(np.float32)
+    depth = np.zeros(child.shape, np.int64)
+    for k in range(child.shape[1]):  # children always come after their parent (validated)
+        inner = ~leaf[:, k]
+        for d in (0, 1):
+            depth[inner, child[inner, k].astype(np.int64) - 1 + d] = depth[inner, k] + 1
+    return left, walk_thrs, int(depth[leaf].max(initial=0))
 
 
 def feature_offsets(fids: np.ndarray, h: int, w: int, model_hw_cells: tuple[int, int]) -> np.ndarray:
@@ -96,9 +118,11 @@ class Cascade:
                  shrink: int, model_ht: int, model_wd: int, stride: int, casc_thr: float) -> None:
         self.depth2 = tree_depth == 2
         self.fids = np.ascontiguousarray(fids[:, :3] if self.depth2 else fids)
-        self.thrs = np.ascontiguousarray(thrs[:, :3] if self.depth2 else thrs, dtype=np.float32)
         self.hs = np.ascontiguousarray(hs[:, 3:7] if self.depth2 else hs, dtype=np.float32)
-        self.child = np.ascontiguousarray(child, dtype=np.int64)
+        if self.depth2:
+            self.thrs = np.ascontiguousarray(thrs[:, :3], dtype=np.float32)
+        else:
+            self.left, self.thrs, self.depth = walk_tables(child, thrs)
         self.shrink, self.model_ht, self.model_wd, self.stride = shrink, model_ht, model_wd, stride
         self.casc_thr = np.float32(casc_thr)
         self._offsets: dict[tuple[int, int], np.ndarray] = {}
@@ -110,7 +134,7 @@ class Cascade:
             if len(self._offsets) > 256:
                 self._offsets.clear()
             offs = feature_offsets(self.fids, h, w, (self.model_ht // self.shrink, self.model_wd // self.shrink))
-            self._offsets[key] = offs.astype(np.uint64) if self.depth2 else offs
+            self._offsets[key] = offs.astype(np.uint64 if self.depth2 else np.uint32)
         return self._offsets[key]
 
     def scan(self, chns: np.ndarray) -> np.ndarray:
@@ -128,8 +152,8 @@ class Cascade:
         if self.depth2:
             cs, rs, scores = _scan_depth2(flat, w, offs, self.thrs, self.hs, height1, width1, step, self.casc_thr)
         else:
-            cs, rs, scores = _scan_general(flat, w, offs, self.thrs, self.hs, self.child, height1, width1, step,
-                                           self.casc_thr)
+            cs, rs, scores = _scan_walk(flat, w, offs, self.thrs, self.left, self.hs, self.depth, height1, width1,
+                                        step, self.casc_thr)
         order = np.lexsort((rs, cs))
         out = np.empty((cs.size, 5))
         out[:, 0] = cs[order] * stride

@@ -2,7 +2,9 @@
 
 Every kernel here reproduces its numpy counterpart (and so the toolbox's "exact" build) bit for bit: numba
 compiles with ``fastmath`` off, so LLVM neither reassociates sums nor contracts ``a*b+c`` into FMA; the parity
-tests check it. They are faster because each stage is one pass over memory instead of many numpy temporaries.
+tests check it. The one fused multiply-add the reference does use (LDCF's convolution, spec §C9.2) is written
+explicitly as LLVM's ``llvm.fma.f32`` (:func:`_fma32`), which is exact by definition (one rounding) on any CPU.
+They are faster because each stage is one pass over memory instead of many numpy temporaries.
 All kernels take and return C-contiguous ``(C, H, W)`` float32 plane stacks and are compiled with ``cache=True``.
 """
 
@@ -12,6 +14,8 @@ from functools import lru_cache
 
 import numba
 import numpy as np
+from numba import types
+from numba.extending import intrinsic
 
 from pdnav_core.acf.options import ChnsOptions
 from pdnav_core.acf.resample import RESAMPLE_EPS, axis_coefs
@@ -283,6 +287,22 @@ def _normalize_kernel(mag, s, norm_const):  # pragma: no cover - jitted
 
 
 @numba.njit(**_JIT)
+def _quantize(orient, mag, o_mult, norm, n_orients):  # pragma: no cover - jitted
+    """gradQuantize of one pixel: the two orientation bins and the magnitude shares M0, M1 (spec §5.3)."""
+    o = orient * o_mult
+    o0 = np.int32(o)
+    od = o - np.float32(o0)
+    if o0 >= n_orients:
+        o0 = 0
+    o1 = o0 + 1
+    if o1 >= n_orients:
+        o1 = 0
+    mm = mag * norm
+    m1 = od * mm
+    return o0, o1, mm - m1, m1
+
+
+@numba.njit(**_JIT)
 def _grad_hist_kernel(mag, orient, bin_size, n_orients, o_mult, norm):  # pragma: no cover - jitted
     h, w = mag.shape
     hb, wb = h // bin_size, w // bin_size
@@ -292,20 +312,122 @@ def _grad_hist_kernel(mag, orient, bin_size, n_orients, o_mult, norm):  # pragma
             cx = x // bin_size
             for dy in range(bin_size):
                 y = cy * bin_size + dy
-                o = orient[y, x] * o_mult
-                o0 = np.int32(o)
-                od = o - np.float32(o0)
-                if o0 >= n_orients:
-                    o0 = 0
-                o1 = o0 + 1
-                if o1 >= n_orients:
-                    o1 = 0
-                mm = mag[y, x] * norm
-                m1 = od * mm
-                m0 = mm - m1
+                o0, o1, m0, m1 = _quantize(orient[y, x], mag[y, x], o_mult, norm, n_orients)
                 hist[o0, cy, cx] += m0
                 hist[o1, cy, cx] += m1
     return hist
+
+
+@numba.njit(**_JIT)
+def _grad_hist_soft_kernel(mag_t, orient_t, bin_size, n_orients, o_mult, norm, y_first, y_d):  # pragma: no cover - jitted
+    """softBin 1 (trilinear) histogram as gradHist's C loop: pixel columns in order, each pixel's two orientation
+    votes split over the (up to) 4 nearest cells; ``mag_t``/``orient_t`` are transposed ``(w, h)`` planes, the
+    per-row cells ``y_first``/``y_d`` come from :func:`pdnav_core.acf.gradient.soft_bin_coords`. Returns
+    ``(n_orients, wb, hb)`` (cells column-major, as the C code), before the 8/7 border scaling."""
+    w, h = mag_t.shape
+    hb, wb = h // bin_size, w // bin_size
+    h0, w0 = hb * bin_size, wb * bin_size
+    ht = np.zeros((n_orients, wb, hb), np.float32)
+    one = np.float32(1.0)
+    s_inv = one / np.float32(bin_size)
+    xb = (np.float32(0.0) + np.float32(0.5)) * s_inv - np.float32(0.5)
+    for x in range(w0):
+        x0 = np.int64(xb) if xb >= 0 else -1
+        xd = xb - np.float32(x0)
+        xb = xb + s_inv
+        has_lf, has_rt = x0 >= 0, x0 < wb - 1
+        mrow, orow = mag_t[x], orient_t[x]
+        for y in range(h0):
+            o0, o1, m0, m1 = _quantize(orow[y], mrow[y], o_mult, norm, n_orients)
+            y0 = y_first[y]
+            yd = y_d[y]
+            xyd = xd * yd
+            has_top, has_bot = y0 >= 0, y0 < hb - 1
+            if has_lf:
+                w_t, w_b = ((one - xd) - yd) + xyd, yd - xyd
+                if has_top:
+                    ht[o0, x0, y0] += w_t * m0
+                    ht[o1, x0, y0] += w_t * m1
+                if has_bot:
+                    ht[o0, x0, y0 + 1] += w_b * m0
+                    ht[o1, x0, y0 + 1] += w_b * m1
+            if has_rt:
+                w_t, w_b = xd - xyd, xyd
+                if has_top:
+                    ht[o0, x0 + 1, y0] += w_t * m0
+                    ht[o1, x0 + 1, y0] += w_t * m1
+                if has_bot:
+                    ht[o0, x0 + 1, y0 + 1] += w_b * m0
+                    ht[o1, x0 + 1, y0 + 1] += w_b * m1
+    return ht
+
+
+def grad_hist_planes(mag: np.ndarray, orient: np.ndarray, bin_size: int, n_orients: int,
+                     soft_bin: int) -> np.ndarray:
+    """Fast :func:`pdnav_core.acf.gradient.grad_hist_planes` -> ``(n_orients, H/bin, W/bin)`` float32."""
+    from pdnav_core.acf.gradient import border_normalize, soft_bin_coords
+
+    o_mult, norm = _F(n_orients) / _F(3.14159265), (_F(1) / _F(bin_size)) / _F(bin_size)
+    if soft_bin % 2 and bin_size > 1:
+        y_first, y_d = soft_bin_coords((mag.shape[0] // bin_size) * bin_size, bin_size, rows=True)
+        ht = _grad_hist_soft_kernel(np.ascontiguousarray(mag.T), np.ascontiguousarray(orient.T), bin_size,
+                                    n_orients, o_mult, norm, y_first, y_d)
+        hist = np.ascontiguousarray(ht.transpose(0, 2, 1))
+    else:
+        hist = _grad_hist_kernel(mag, orient, bin_size, n_orients, o_mult, norm)
+    if soft_bin % 2:
+        border_normalize(hist)
+    return hist
+
+
+# ------------------------------------------------------------------------------------------------ LDCF
+
+@intrinsic
+def _fma32(typingctx, a, b, c):  # pragma: no cover - compiled into the kernels
+    """``fmaf(a, b, c)``: LLVM's ``llvm.fma.f32``, one rounding (an FMA instruction where the CPU has one)."""
+    sig = types.float32(types.float32, types.float32, types.float32)
+
+    def codegen(context, builder, signature, args):
+        return builder.fma(*args)
+
+    return sig, codegen
+
+
+@numba.njit(**_JIT)
+def _ldcf_conv_kernel(level, kernels):  # pragma: no cover - jitted
+    """conv2(·, K, 'same') of every channel with every bank: ``kernels`` (n_filters, C, kw, kw) float32 ->
+    ``(n_filters*C, h, w)``; per output, fused terms in the reference's order (source column ascending, then
+    source row descending), vectorised across the output row. The level is zero-padded, so terms outside it
+    add ``K*0`` (no change to the sum's bits)."""
+    n_chn, h, w = level.shape
+    n_f, _, kw, _ = kernels.shape
+    o = kw // 2
+    xp = np.zeros((h + 2 * o, w + 2 * o), np.float32)
+    out = np.empty((n_f * n_chn, h, w), np.float32)
+    for c in range(n_chn):
+        for r in range(h):
+            xp[o + r, o:o + w] = level[c, r]
+        for f in range(n_f):
+            k = kernels[f, c]
+            for r in range(h):
+                acc = out[f * n_chn + c, r]
+                acc[:] = 0.0
+                for v in range(kw - 1, -1, -1):
+                    for u in range(kw):
+                        kk = k[u, v]
+                        src = xp[r + 2 * o - u, 2 * o - v:2 * o - v + w]
+                        for s in range(w):
+                            acc[s] = _fma32(kk, src[s], acc[s])
+    return out
+
+
+def ldcf_planes(level: np.ndarray, filters: np.ndarray) -> np.ndarray:
+    """Fast :func:`pdnav_core.acf.ldcf.ldcf_planes`: filtered ``(C*n, h, w)``, then halved with imResample."""
+    from pdnav_core.acf.ldcf import halved_size
+
+    kernels = np.ascontiguousarray(np.transpose(filters, (3, 2, 0, 1)), dtype=np.float32)
+    out = _ldcf_conv_kernel(np.ascontiguousarray(level, dtype=np.float32), kernels)
+    return resample_planes(out, *halved_size(*level.shape[1:]), 1.0)
 
 
 # ------------------------------------------------------------------------------------------------ resampling
@@ -529,9 +651,7 @@ def chns_compute_planes(luv: np.ndarray, opts: ChnsOptions = ChnsOptions()) -> n
     mag, orient = _grad_mag_kernel(smooth, acos_table(), ACOS_OFFSET)
     if opts.norm_rad:
         mag = _normalize_kernel(mag, conv_tri_planes(mag[None], opts.norm_rad)[0], _F(opts.norm_const))
-    b = opts.bin_size
-    hist = _grad_hist_kernel(mag, orient, b, opts.n_orients, _F(opts.n_orients) / _F(3.14159265),
-                             (_F(1) / _F(b)) / _F(b))
+    hist = grad_hist_planes(mag, orient, opts.bin_size, opts.n_orients, opts.soft_bin)
     out = np.empty((opts.n_channels, h // s, w // s), np.float32)
     out[0:3] = resample_planes(smooth, h // s, w // s, 1.0)
     out[3] = resample_planes(mag[None], h // s, w // s, 1.0)[0]
