@@ -99,6 +99,9 @@ class OnnxRunner:
         opts.intra_op_num_threads = max(int(threads), 1)
         opts.inter_op_num_threads = 1
         opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        # Without VNNI (AVX2-only x86 CPUs), MLAS's fast u8s8 kernels saturate 16-bit sums and the logits drift
+        # from the network's; this makes them exact at a small cost there, and changes nothing on VNNI CPUs.
+        opts.add_session_config_entry("session.x64quantprecision", "1")
         try:
             self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
         except Exception as exc:  # onnxruntime raises its own exception types for bad files
