@@ -92,3 +92,99 @@ def test_bad_config_is_rejected(tmp_path: Path) -> None:
         TrainConfig(neg_scales=(0.0,))
     with pytest.raises(DataNotFoundError):
         train_acf(TrainConfig(pos_dir=str(tmp_path / "missing"), neg_dir=str(tmp_path)))
+
+
+@pytest.mark.parametrize("model_name", ["AcfCaltech+", "LdcfCaltech"])
+def test_training_features_are_what_the_detector_scans(shared: Path, model_name: str) -> None:
+    """With the Caltech models' options (shrink 2, softBin 1, no colour smoothing; LDCF filters and halving),
+    a window's training features are the cells the cascade reads at that window in the scale-1 level (the
+    window's border effects stay outside its centre crop): bit for bit for the colour channels; the gradient
+    ones differ in the last bits only, because convTri's running sums (the magnitude normalisation) start at
+    the window's border instead of the image's."""
+    from conftest import require_path
+    from pdnav_core.acf.detector import AcfDetector
+    from pdnav_core.acf.model import load_toolbox_model
+    from pdnav_core.acf.reference import REFERENCE_PARTS, reference_cases, toolbox_model_parts
+
+    model = load_toolbox_model(require_path(shared.joinpath(*toolbox_model_parts(model_name))))
+    case = next(c for c in reference_cases(shared.joinpath(*REFERENCE_PARTS)) if c.name.startswith("tud_000015"))
+    img = case.image()
+    y0, x0 = 120, 202  # LDCF halves pairs of 2-px cells: the window must start where the padded level's pairs do
+    win = np.ascontiguousarray(img[y0:y0 + 192, x0:x0 + 128])
+    x = window_features(win[None], model.opts, model.filters)[0]
+    det = AcfDetector(model)
+    scanned = det.scanned(det.pyramid(img).data[0])
+    o, cs = model.opts, model.opts.cascade_shrink
+    rows, cols = o.window_cells
+    r0 = (y0 + (192 - o.model_ds_pad[0]) // 2 + o.pyramid.pad[0]) // cs
+    c0 = (x0 + (128 - o.model_ds_pad[1]) // 2 + o.pyramid.pad[1]) // cs
+    cells = scanned[:, r0:r0 + rows, c0:c0 + cols]
+    ref = np.ascontiguousarray(cells.transpose(0, 2, 1)).reshape(-1)
+    assert x.size == model.n_features == 5120
+    colour = (np.arange(x.size) // (rows * cols)) % o.pyramid.chns.n_channels < 3
+    np.testing.assert_array_equal(x[colour], ref[colour])
+    np.testing.assert_allclose(x, ref, rtol=1e-4, atol=1e-4)
+
+
+def test_decorrelation_filters_are_the_local_covariance_eigenvectors() -> None:
+    """Smooth noise, correlated more along rows than along columns: the filters are orthonormal, equal (up to
+    sign) the flipped eigenvectors of the covariance of explicit (circular) 5x5 patches (which would not hold
+    if rows and columns were swapped), and the first one is a one-signed local average."""
+    from scipy.ndimage import uniform_filter1d
+
+    from pdnav_core.acf.ldcf import decorrelation_filters
+
+    rng = np.random.default_rng(0)
+    x = uniform_filter1d(rng.random((30, 2, 32, 16)), 7, axis=2, mode="wrap")
+    x = uniform_filter1d(x, 3, axis=3, mode="wrap").astype(np.float32)
+    f = decorrelation_filters(x, 5, 4)
+    assert f.shape == (5, 5, 2, 4) and f.dtype == np.float32
+    flat = f[:, :, 0].reshape(25, 4, order="F")
+    np.testing.assert_allclose(flat.T @ flat, np.eye(4), atol=1e-5)
+    xc = x[:, 0].astype(np.float64) - x[:, 0].mean()
+    patches = np.stack([np.roll(xc, (-u, -v), axis=(1, 2)) for v in range(5) for u in range(5)], -1)
+    cov = np.einsum("nhwp,nhwq->pq", patches, patches)
+    vals, vecs = np.linalg.eigh(cov)
+    top = vecs[:, np.argsort(-vals)[:4]].reshape(5, 5, 4, order="F")[::-1, ::-1]
+    np.testing.assert_allclose(np.abs(f[:, :, 0]), np.abs(top), atol=1e-4)
+    transposed = np.abs(np.transpose(top, (1, 0, 2)))
+    assert np.abs(np.abs(f[:, :, 0]) - transposed).max() > 0.05
+    first = f[:, :, 0, 0]
+    assert np.all(first > 0) or np.all(first < 0)
+
+
+def test_cli_trains_caltech_style_ldcf_model(tiny_data: tuple[Path, Path], tmp_path: Path) -> None:
+    """`pdnav train acf` with the Caltech/LDCF options: shrink 2, softBin 1, no colour smoothing, real AdaBoost
+    on depth-3 trees and 4 learned 5x5 filters per channel; the saved model loads and detects."""
+    from pdnav_core.acf.detector import AcfDetector
+    from pdnav_core.acf.model import load_model
+    from pdnav_core.cli.main import main
+
+    pos, neg = tiny_data
+    out = tmp_path / "ldcf.npz"
+    rc = main(["train", "acf", "--out", str(out), "--pos-dir", str(pos), "--neg-dir", str(neg), "--n-weak", "4,8",
+               "--n-neg", "60", "--n-acc-neg", "100", "--n-per-neg", "10", "--shrink", "2", "--soft-bin", "1",
+               "--color-smooth", "0", "--max-depth", "3", "--real-boost", "--ldcf", "5,4"])
+    assert rc == 0
+    model = load_model(out)
+    c = model.opts.pyramid.chns
+    assert (c.shrink, c.bin_size, c.soft_bin, c.color_smooth) == (2, 2, 1, 0.0)
+    assert model.opts.pyramid.pad == (14, 12) and model.opts.n_filters == 4 and model.n_features == 20480
+    assert model.filters.shape == (5, 5, 10, 4) and model.n_trees == 8 and model.tree_depth == 0
+    assert model.fids.shape[0] <= 15 and int(model.depth.max()) <= 3
+    leaves = model.hs[(model.child == 0) & (model.weights > 0)]
+    assert len(np.unique(np.abs(np.round(leaves, 4)))) > 4  # real AdaBoost: log-odds, not +-alpha
+    assert "LDCF: 4 filters of 5x5" in (tmp_path / "ldcf_train.log").read_text()
+    img = cv2.imread(str(sorted(neg.iterdir())[0]))[:, :, ::-1].copy()
+    assert AcfDetector(model).detect(img).shape[1] == 5
+
+
+def test_caltech_options_are_validated() -> None:
+    from pdnav_core.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="ldcf needs shrink 2"):
+        TrainConfig(ldcf=(5, 4))
+    with pytest.raises(ConfigError, match="odd width"):
+        TrainConfig(shrink=2, ldcf=(4, 4))
+    with pytest.raises(ConfigError, match="shrink must be one of"):
+        TrainConfig(shrink=3)

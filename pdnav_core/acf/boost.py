@@ -1,17 +1,20 @@
-"""Discrete AdaBoost over depth-2 decision trees on 256-bin quantised features.
+"""AdaBoost (discrete or real) over decision trees on 256-bin quantised features.
 
 A port of the toolbox's ``adaBoostTrain`` + ``binaryTreeTrain`` (ACF_SPEC §14.4), with these options
 (toolbox defaults for ACF): ``nBins = 256``, ``maxDepth = 2``, ``minWeight = 0.01``, ``fracFtrs = 1/16``,
-``discrete = 1``. The split search (weighted class histograms over the bins of every sampled feature)
-is the hot loop; it runs in numba over features in parallel. Results are deterministic: the only
-randomness is the per-node feature sample, drawn from the caller's ``numpy.random.Generator``, and the
+``discrete = 1``; the Caltech models use ``maxDepth = 5``, ``discrete = 0`` (real AdaBoost: a leaf outputs its
+clamped half log-odds, no per-tree alpha). The split search (weighted class histograms over the bins of every
+sampled feature) is the hot loop; it runs in numba over features in parallel. Results are deterministic: the
+only randomness is the per-node feature sample, drawn from the caller's ``numpy.random.Generator``, and the
 parallel loop writes per-feature results that are reduced serially.
 
-The trees are returned in the toolbox's ``clf`` layout (7 nodes x nWeak, breadth first, node 0 = root,
-1/2 its children, 3..6 the leaves; "left" means ``x < thr``). Every tree is made *complete*: a node that
-cannot be split (pure, too light, or no split separating its samples) gets a dummy split
-``fid 0, thr = float32 max`` (everything goes left) whose two children copy its value, so the detector's fixed
-depth-2 evaluation gives the same score the toolbox's variable-depth tree would.
+Trees are grown breadth first (``binaryTreeTrain``: node 0 = root, a split node's children take the next two
+free slots; "left" means ``x < thr``) and returned in the toolbox's ``clf`` layout (node slots x nWeak). Depth-2
+trees are made *complete* (7 slots): a node above the last level that cannot be split (pure, too light, or no
+split separating its samples) gets a dummy split ``fid 0, thr = float32 max`` (everything goes left) whose
+children copy its value, so the detector's fixed depth-2 evaluation gives the score the toolbox's
+variable-depth tree would. Deeper trees keep the toolbox's variable shape (unsplit nodes are leaves; the
+detector walks them by ``child``).
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-N_NODES = 7  # complete depth-2 tree
+COMPLETE_DEPTH = 2  # trees of this max_depth are made complete (the detector's depth-2 fast path)
 DUMMY_THR = np.finfo(np.float32).max  # threshold of a dummy split: every finite feature goes left
 
 
@@ -30,10 +33,14 @@ DUMMY_THR = np.finfo(np.float32).max  # threshold of a dummy split: every finite
 class TreeParams:
     """Options of one tree (toolbox ``pTree``), with their toolbox values."""
 
-    n_bins: int = 256
-    max_depth: int = 2  # fixed: the detector evaluates complete depth-2 trees
-    min_weight: float = 0.01
-    frac_ftrs: float = 1.0 / 16
+    n_bins: int = 256  # quantisation bins per feature
+    max_depth: int = 2  # deepest leaf (root = depth 0); 2 gives complete trees, deeper ones variable shapes
+    min_weight: float = 0.01  # a node lighter than this (sample weights sum) is not split
+    frac_ftrs: float = 1.0 / 16  # fraction of the features sampled (without replacement) at every node
+
+    def __post_init__(self) -> None:
+        if not (1 <= self.max_depth <= 16 and 2 <= self.n_bins <= 256 and 0 < self.frac_ftrs <= 1):
+            raise ValueError(f"tree options out of range: {self}")
 
 
 @dataclass
@@ -48,7 +55,7 @@ class Quantised:
 
 @dataclass
 class Clf:
-    """A boosted classifier in the toolbox ``clf`` layout (arrays of shape (7, nWeak) unless noted)."""
+    """A boosted classifier in the toolbox ``clf`` layout (arrays of shape (node slots, nWeak) unless noted)."""
 
     fids: np.ndarray  # uint32
     thrs: np.ndarray  # float32
@@ -136,26 +143,36 @@ def train_tree(
     rng: np.random.Generator,
     params: TreeParams = TreeParams(),
 ) -> tuple[dict[str, np.ndarray], float, np.ndarray, np.ndarray]:
-    """Grow one complete depth-2 tree (``binaryTreeTrain``). Returns the node arrays, the weighted
-    training error, and the leaf (3..6) reached by each negative and each positive."""
+    """Grow one tree (``binaryTreeTrain``), breadth first up to ``params.max_depth`` (complete at depth 2).
+
+    Returns the node arrays (``fids, thrs, hs, weights, child, depth``; slots in creation order, child 1-based
+    left child, 0 at leaves), the weighted training error (leaves' ``min(prior, 1-prior)`` times weight) and
+    the node reached by each negative and each positive.
+    """
     n_f = q.x0.shape[0]
     n_sample = max(1, int(math.floor(n_f * params.frac_ftrs)))
-    fids = np.zeros(N_NODES, dtype=np.uint32)
-    thrs = np.zeros(N_NODES, dtype=np.float32)
-    hs = np.zeros(N_NODES, dtype=np.float64)
-    wts = np.zeros(N_NODES, dtype=np.float64)
+    complete = params.max_depth == COMPLETE_DEPTH
+    n_max = 2 ** (params.max_depth + 1) - 1
+    fids = np.zeros(n_max, dtype=np.uint32)
+    thrs = np.zeros(n_max, dtype=np.float32)
+    hs = np.zeros(n_max, dtype=np.float64)
+    wts = np.zeros(n_max, dtype=np.float64)
+    child = np.zeros(n_max, dtype=np.uint32)
+    depth = np.zeros(n_max, dtype=np.uint32)
+    parent = np.zeros(n_max, dtype=np.int64)
     node0 = np.zeros(q.x0.shape[1], dtype=np.int64)  # current node of each sample
     node1 = np.zeros(q.x1.shape[1], dtype=np.int64)
     err_total = 0.0
-    for k in range(3):  # internal nodes, breadth first
+    k, n_nodes = 0, 1
+    while k < n_nodes:
         idx0 = np.flatnonzero(node0 == k)
         idx1 = np.flatnonzero(node1 == k)
         s0, s1 = float(w0[idx0].sum()), float(w1[idx1].sum())
         prior, node_err, hs[k] = _node_value(s0, s1)
         wts[k] = s0 + s1
-        depth = 0 if k == 0 else 1
+        inner = depth[k] < params.max_depth
         split = None
-        if not (prior < 1e-3 or prior > 1 - 1e-3 or depth >= params.max_depth or wts[k] < params.min_weight):
+        if inner and not (prior < 1e-3 or prior > 1 - 1e-3 or wts[k] < params.min_weight):
             cand = rng.choice(n_f, size=n_sample, replace=False).astype(np.int64)
             errs, bins = _best_splits(q.x0, q.x1, w0, w1, idx0, idx1, cand, params.n_bins, prior, wts[k])
             best = int(np.argmin(errs))
@@ -165,28 +182,28 @@ def train_tree(
             n_left = int(left0.sum() + left1.sum())
             if 0 < n_left < idx0.size + idx1.size:
                 split = (f, b, left0, left1)
-        lc = 2 * k + 1
-        if split is None:  # dummy split: all samples to the left child, right child copies the value
-            fids[k], thrs[k] = 0, DUMMY_THR
-            node0[idx0], node1[idx1] = lc, lc
-        else:
-            f, b, left0, left1 = split
-            fids[k] = f
-            thrs[k] = np.float32(q.x_min[f] + q.x_step[f] * (b + 0.5))
-            node0[idx0] = np.where(left0, lc, lc + 1)
-            node1[idx1] = np.where(left1, lc, lc + 1)
-    for k in range(3, N_NODES):
-        parent = (k - 1) // 2
-        m0, m1 = node0 == k, node1 == k
-        s0, s1 = float(w0[m0].sum()), float(w1[m1].sum())
-        wts[k] = s0 + s1
-        if m0.any() or m1.any():
-            _, node_err, hs[k] = _node_value(s0, s1)
+        if split is not None or (complete and inner):
+            lc = n_nodes
+            n_nodes += 2
+            child[k] = lc + 1
+            depth[lc:lc + 2] = depth[k] + 1
+            parent[lc:lc + 2] = k
+            if split is None:  # dummy split: all samples to the left child, the right child copies the value
+                fids[k], thrs[k] = 0, DUMMY_THR
+                node0[idx0], node1[idx1] = lc, lc
+            else:
+                f, b, left0, left1 = split
+                fids[k] = f
+                thrs[k] = np.float32(q.x_min[f] + q.x_step[f] * (b + 0.5))
+                node0[idx0] = np.where(left0, lc, lc + 1)
+                node1[idx1] = np.where(left1, lc, lc + 1)
+        elif idx0.size or idx1.size:
             err_total += node_err * wts[k]
-        else:
-            hs[k] = hs[parent]
-    nodes = {"fids": fids, "thrs": thrs, "hs": hs, "weights": wts}
-    return nodes, err_total, node0, node1
+        else:  # an empty leaf (right child of a dummy split): never reached, keeps the parent's value
+            hs[k] = hs[parent[k]]
+        k += 1
+    nodes = {"fids": fids, "thrs": thrs, "hs": hs, "weights": wts, "child": child, "depth": depth}
+    return {name: a[:n_nodes] for name, a in nodes.items()}, err_total, node0, node1
 
 
 def train_boosted(
@@ -197,11 +214,15 @@ def train_boosted(
     params: TreeParams = TreeParams(),
     casc_cal: float = 0.005,
     progress: "object | None" = None,
+    discrete: bool = True,
 ) -> Clf:
-    """Discrete AdaBoost (``adaBoostTrain``) on negatives ``x0`` (N0 x F) and positives ``x1`` (N1 x F).
+    """AdaBoost (``adaBoostTrain``) on negatives ``x0`` (N0 x F) and positives ``x1`` (N1 x F).
 
-    ``casc_cal`` is added to every node value at the end (toolbox ``cascCal``). ``progress`` is an
-    optional tqdm-like object whose ``update(1)`` is called per tree.
+    ``discrete`` (toolbox default): tree outputs become +-alpha (alpha from the tree's error, stop when it is
+    <= 0); otherwise real AdaBoost: every leaf keeps its clamped half log-odds. Training stops early when the
+    exponential loss falls below 1e-40. ``casc_cal`` is added to every node slot at the end (toolbox
+    ``cascCal``; unused slots of smaller trees hold just that). ``progress`` is an optional tqdm-like object
+    whose ``update(1)`` is called per tree.
     """
     if x0.ndim != 2 or x1.ndim != 2 or x0.shape[1] != x1.shape[1]:
         raise ValueError(f"feature matrices must be (N, F) with equal F, got {x0.shape} and {x1.shape}")
@@ -220,14 +241,14 @@ def train_boosted(
         if abs(total - 1.0) > 1e-3:
             w0, w1 = w0 / total, w1 / total
         nodes, err, leaf0, leaf1 = train_tree(q, w0, w1, rng, params)
-        hs = np.where(nodes["hs"] > 0, 1.0, -1.0)
         err = min(max(err, 1e-300), 1.0)
-        alpha = max(-5.0, min(5.0, 0.5 * math.log((1.0 - err) / err))) if err < 1.0 else -5.0
-        if alpha <= 0:
-            break
-        nodes["hs"] = hs * alpha
-        h0 += alpha * hs[leaf0]
-        h1 += alpha * hs[leaf1]
+        if discrete:
+            alpha = max(-5.0, min(5.0, 0.5 * math.log((1.0 - err) / err))) if err < 1.0 else -5.0
+            if alpha <= 0:
+                break
+            nodes["hs"] = np.where(nodes["hs"] > 0, 1.0, -1.0) * alpha
+        h0 += nodes["hs"][leaf0]
+        h1 += nodes["hs"][leaf1]
         w0 = np.exp(h0) / n0 / 2
         w1 = np.exp(-h1) / n1 / 2
         loss = float(w0.sum() + w1.sum())
@@ -241,29 +262,36 @@ def train_boosted(
     n = len(cols)
     if n == 0:
         raise ValueError("boosting stopped before the first tree (error >= 0.5): features carry no signal")
-    stack = {k: np.stack([c[k] for c in cols], axis=1) for k in cols[0]}
-    child = np.tile(np.array([2, 4, 6, 0, 0, 0, 0], dtype=np.uint32)[:, None], (1, n))
-    depth = np.tile(np.array([0, 1, 1, 2, 2, 2, 2], dtype=np.uint32)[:, None], (1, n))
+    n_slots = max(c["fids"].size for c in cols)
+    stack = {k: np.zeros((n_slots, n), dtype=cols[0][k].dtype) for k in cols[0]}
+    for t, c in enumerate(cols):
+        for k, a in c.items():
+            stack[k][:a.size, t] = a
     return Clf(
-        fids=stack["fids"].astype(np.uint32),
-        thrs=stack["thrs"].astype(np.float32),
-        child=child,
+        fids=stack["fids"],
+        thrs=stack["thrs"],
+        child=stack["child"],
         hs=(stack["hs"] + casc_cal).astype(np.float32),
         weights=stack["weights"].astype(np.float32),
-        depth=depth,
+        depth=stack["depth"],
         errs=np.asarray(errs),
         losses=np.asarray(losses),
     )
 
 
 def apply_clf(clf: Clf, x: np.ndarray) -> np.ndarray:
-    """Scores of feature rows ``x`` (N x F) under ``clf`` (no cascade cut): the sum of the reached leaves."""
+    """Scores of feature rows ``x`` (N x F) under ``clf`` (no cascade cut): the sum of the reached leaves,
+    each tree walked from the root by ``child`` (right when ``x >= thr``)."""
     n = x.shape[0]
     score = np.zeros(n, dtype=np.float64)
-    cols = np.arange(n)
+    rows = np.arange(n)
     for t in range(clf.n_weak):
-        f, thr = clf.fids[:, t], clf.thrs[:, t]
-        k = np.where(x[cols, f[0]] < thr[0], 1, 2)
-        k = np.where(x[cols, f[k]] < thr[k], 1, 2) + 2 * k
+        child, fids, thrs = clf.child[:, t].astype(np.int64), clf.fids[:, t], clf.thrs[:, t]
+        k = np.zeros(n, dtype=np.int64)
+        inner = child[k] > 0
+        while inner.any():
+            right = x[rows, fids[k]] >= thrs[k]
+            k = np.where(inner, child[k] - 1 + right, k)
+            inner = child[k] > 0
         score += clf.hs[k, t]
     return score

@@ -6,6 +6,8 @@ halves the ``C*n_filters``-channel result with ``imResample(·, 0.5)``. The refe
 convolution as BLAS ``saxpy`` updates with fused multiply-adds, in one order (source column ascending, then
 source row descending): the only FMA in the whole detector. Here the FMA is computed exactly in float64
 (:func:`fma32`); the numba path (``fast.ldcf_planes``) uses the hardware/LLVM ``fma`` instead.
+
+:func:`decorrelation_filters` learns the filters for training (the toolbox's ``chnsCorrelation``).
 """
 
 from __future__ import annotations
@@ -72,3 +74,36 @@ def ldcf_planes(level: np.ndarray, filters: np.ndarray) -> np.ndarray:
     for j in range(n_chn * n_filters):
         out[j] = conv2_same_fma(level[j % n_chn], filters[:, :, j % n_chn, j // n_chn])
     return resample_planes(out, *halved_size(h, w), 1.0)
+
+
+def decorrelation_filters(chns: np.ndarray, width: int, n_filters: int) -> np.ndarray:
+    """LDCF filters from training windows' channels ``(N, C, h, w)``: per channel, the top ``n_filters``
+    eigenvectors of the ``width x width`` local covariance (Nam, Dollar & Han, NIPS 2014; ``chnsCorrelation``).
+
+    Per channel: subtract the mean over all windows, take each window's circular autocorrelation (Wiener-Khinchin:
+    ``ifft2(|fft2|^2)``), average it over the windows whose mean exceeds 1/50 (all windows if none does), read
+    the covariance of two patch positions ``p, q`` as the autocorrelation at ``p - q``, and keep the
+    eigenvectors of the largest eigenvalues, flipped in both axes so that conv2 with them is a correlation with
+    the eigenvector. Returns float32 ``width x width x C x n_filters`` (the toolbox's ``opts.filters``).
+    Eigenvector signs are arbitrary (as in MATLAB's ``eig``); boosting is indifferent to them.
+    """
+    n, n_chn, h, w = chns.shape
+    if width > min(h, w) or n_filters > width * width or n == 0:
+        raise ValueError(f"cannot learn {n_filters} filters of {width}x{width} from {n} windows of {h}x{w}")
+    wp = 2 * width - 1
+    r0, c0 = h // 2 - width + 1, w // 2 - width + 1
+    a = np.arange(width)
+    pr, pc = np.tile(a, width), np.repeat(a, width)  # patch positions in column-major order
+    out = np.zeros((width, width, n_chn, n_filters), np.float32)
+    for i in range(n_chn):
+        x = chns[:, i].astype(np.float64)
+        mus = x.mean(axis=(1, 2))
+        spectrum = np.abs(np.fft.fft2(x - mus.mean(), axes=(1, 2))) ** 2
+        auto = np.fft.fftshift(np.fft.ifft2(spectrum, axes=(1, 2)).real, axes=(1, 2))[:, r0:r0 + wp, c0:c0 + wp]
+        keep = mus > 1 / 50
+        sig = auto[keep if keep.any() else slice(None)].mean(axis=0)
+        cov = sig[width - 1 + pr[:, None] - pr[None, :], width - 1 + pc[:, None] - pc[None, :]]
+        vals, vecs = np.linalg.eigh((cov + cov.T) / 2)
+        top = vecs[:, np.argsort(-vals, kind="stable")[:n_filters]]
+        out[:, :, i, :] = top.reshape(width, width, n_filters, order="F")[::-1, ::-1]
+    return out

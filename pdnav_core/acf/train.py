@@ -16,14 +16,26 @@ negatives are a quarter of INRIA's 1218, so later stages otherwise find few hard
 positives come from the INRIA 96x160 crops (geometry in ``windows.py``).
 
 All randomness comes from one ``numpy.random.Generator(PCG64(seed))``: the same seed and data give the
-identical model. Features per window follow §14.3: ``chnsCompute`` on the 192 x 128 window, ``convTri(., 1)``,
-centre crop to ``modelDsPad/shrink`` = 32 x 16 cells, flattened in the detector's feature order.
+identical model. Features per window follow §14.3 (the toolbox's ``chnsCompute1``): ``chnsCompute`` on the
+192 x 128 window, ``convTri(., 1)``, for LDCF the filters and the 2x halving (as in detection), then a centre
+crop to the scanned window (``modelDsPad`` / the cascade's shrink: 32 x 16 cells for shrink 4 or for LDCF,
+64 x 32 for shrink 2), flattened in the detector's feature order.
+
+Channel and tree options beyond the INRIA defaults (those of the toolbox's Caltech models, ACF_SPEC_CALTECH §C1.2):
+``shrink`` 2 (the windows stay 192 x 128: ``modelDsBig`` is the same for shrink 2 and 4), ``soft_bin`` 1,
+``color_smooth`` 0, deeper trees (``tree.max_depth``) with real AdaBoost (``discrete=False``), and LDCF
+(``ldcf=(width, count)``): at stage 0 the filters are learned from the positives' channels as the toolbox's
+``chnsCorrelation`` does (LDCF paper: the top eigenvectors of each channel's local covariance,
+:func:`pdnav_core.acf.ldcf.decorrelation_filters`). The pyramid pad follows acfTrain's rule
+``ceil((modelDsPad - modelDs)/shrink/2)*shrink`` ([16 12] for shrink 4, [14 12] for shrink 2); the lambdas stay
+the INRIA model's (acfTrain would fit them with chnsScaling when left empty).
 """
 
 from __future__ import annotations
 
+import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -31,12 +43,12 @@ import numpy as np
 
 from pdnav_core.acf import windows as W
 from pdnav_core.acf.boost import Clf, TreeParams, train_boosted
+from pdnav_core.acf.options import ChnsOptions, DetectorOptions, PyramidOptions
 from pdnav_core.errors import ConfigError, DataNotFoundError
 from pdnav_core.io.frames import read_image
 
-
-#: Feature window in channel cells: modelDsPad / shrink = (128, 64) / 4.
-WINDOW_CELLS = (32, 16)
+#: Channel shrinks training supports: both give the 192 x 128 training windows of windows.py.
+TRAIN_SHRINKS = (2, 4)
 
 
 @dataclass(frozen=True)
@@ -62,7 +74,12 @@ class TrainConfig:
     neg_scales: tuple[float, ...] = (1.0,)  # negative images are also used resized by these factors
     casc_thr: float = -1.0
     casc_cal: float = 0.005
-    tree: TreeParams = field(default_factory=TreeParams)
+    shrink: int = 4  # channel cell size in pixels (pChns.shrink, also the histogram's binSize): 4 or 2
+    soft_bin: int = 0  # pGradHist.softBin: 0, or 1 = bilinear spatial histogram binning (Caltech models)
+    color_smooth: float = 1.0  # pColor.smooth: convTri radius on the LUV image before the gradients (Caltech: 0)
+    discrete: bool = True  # discrete AdaBoost (toolbox default); False = real AdaBoost (Caltech models)
+    ldcf: tuple[int, int] | None = None  # LDCF filters (width, count) learned at stage 0, e.g. (5, 4); None = ACF
+    tree: TreeParams = field(default_factory=TreeParams)  # tree options (max_depth 2; Caltech models: 5)
 
     def __post_init__(self) -> None:
         if not self.n_weak or any(n < 1 for n in self.n_weak):
@@ -73,6 +90,27 @@ class TrainConfig:
             raise ConfigError(f"pos_n_trn must be >= 1 and pos_m_trn >= 0, got {self.pos_n_trn}, {self.pos_m_trn}")
         if not self.neg_scales or any(not (0 < v <= 4) for v in self.neg_scales):
             raise ConfigError(f"neg_scales must be factors in (0, 4], got {self.neg_scales}")
+        if self.shrink not in TRAIN_SHRINKS or self.soft_bin not in (0, 1) or self.color_smooth < 0:
+            raise ConfigError(f"shrink must be one of {TRAIN_SHRINKS}, soft_bin 0 or 1 and color_smooth >= 0, got "
+                              f"{self.shrink}, {self.soft_bin}, {self.color_smooth}")
+        if self.ldcf is not None:
+            width, count = self.ldcf
+            if width < 1 or width % 2 == 0 or count < 1:
+                raise ConfigError(f"ldcf must be (odd width >= 1, count >= 1), got {self.ldcf}")
+            if self.shrink != 2:
+                raise ConfigError("ldcf needs shrink 2 (the halving after the filters doubles the cascade's cell "
+                                  "to 4 px, and the stride of 4 px must be a whole number of cells)")
+
+    def detector_options(self) -> DetectorOptions:
+        """The detection options the trained model is saved with (toolbox option completion, spec §14.1)."""
+        base = DetectorOptions()
+        pad = tuple(int(math.ceil((p - d) / self.shrink / 2) * self.shrink)
+                    for p, d in zip(base.model_ds_pad, base.model_ds))
+        chns = ChnsOptions(shrink=self.shrink, bin_size=self.shrink, soft_bin=self.soft_bin,
+                           color_smooth=float(self.color_smooth))
+        pyramid = PyramidOptions(chns=chns, pad=pad, n_oct_up=self.n_oct_up)
+        return DetectorOptions(pyramid=pyramid, casc_thr=self.casc_thr, casc_cal=self.casc_cal,
+                               n_filters=self.ldcf[1] if self.ldcf else 0)
 
 
 class TrainLog:
@@ -99,23 +137,34 @@ def _progress(total: int, desc: str):
     return tqdm(total=total, desc=desc, unit="it", leave=False, mininterval=1.0)
 
 
-def window_features(wins: np.ndarray) -> np.ndarray:
-    """N x 192 x 128 x 3 uint8 windows -> N x 5120 float32 features (ACF_SPEC §14.3)."""
-    from pdnav_core.acf.channels import chns_compute, conv_tri, rgb_to_luv
+def window_channels(wins: np.ndarray, opts: DetectorOptions = DetectorOptions(),
+                    filters: np.ndarray | None = None) -> np.ndarray:
+    """N x 192 x 128 x 3 uint8 windows -> ``(N, C, rows, cols)`` float32 channels of the scanned window
+    (``chnsCompute1``: channels, convTri, LDCF filters and halving if ``filters``, centre crop)."""
+    from pdnav_core.acf import fast
+    from pdnav_core.acf.color import input_nrm
 
-    n = wins.shape[0]
-    out = None
-    for i in range(n):
-        chns = chns_compute(rgb_to_luv(wins[i], fast=True), fast=True)  # (48, 32, 10) float32
-        chns = conv_tri(chns, 1, fast=True)
-        h, w = chns.shape[:2]
-        r0, c0 = (h - WINDOW_CELLS[0]) // 2, (w - WINDOW_CELLS[1]) // 2
-        crop = chns[r0:r0 + WINDOW_CELLS[0], c0:c0 + WINDOW_CELLS[1], :]
-        f = np.ascontiguousarray(crop.transpose(2, 1, 0)).reshape(-1)
-        if out is None:
-            out = np.empty((n, f.size), dtype=np.float32)
-        out[i] = f
-    return out if out is not None else np.zeros((0, 5120), dtype=np.float32)
+    shrink = opts.pyramid.chns.shrink * (2 if filters is not None else 1)
+    rows, cols = opts.model_ds_pad[0] // shrink, opts.model_ds_pad[1] // shrink
+    n_chn = opts.pyramid.chns.n_channels * (filters.shape[3] if filters is not None else 1)
+    out = np.empty((wins.shape[0], n_chn, rows, cols), dtype=np.float32)
+    for i in range(wins.shape[0]):
+        planes = fast.chns_compute_planes(fast.rgb_to_luv_planes(wins[i], input_nrm(wins.dtype)), opts.pyramid.chns)
+        planes = fast.conv_tri_planes(planes, opts.pyramid.smooth)
+        if filters is not None:
+            planes = fast.ldcf_planes(planes, filters)
+        h, w = planes.shape[1:]
+        r0, c0 = (h - rows) // 2, (w - cols) // 2
+        out[i] = planes[:, r0:r0 + rows, c0:c0 + cols]
+    return out
+
+
+def window_features(wins: np.ndarray, opts: DetectorOptions = DetectorOptions(),
+                    filters: np.ndarray | None = None) -> np.ndarray:
+    """N x 192 x 128 x 3 uint8 windows -> N x F float32 features in the detector's order (ACF_SPEC §14.3):
+    ``f = chan*rows*cols + col*rows + row`` (column-major cells); F = 5120 for the INRIA options."""
+    chns = window_channels(wins, opts, filters)
+    return np.ascontiguousarray(chns.transpose(0, 1, 3, 2)).reshape(chns.shape[0], -1)
 
 
 def _subset(rng: np.random.Generator, n: int, k: int) -> np.ndarray:
@@ -182,11 +231,21 @@ def sample_negatives(neg_files: list[NegSource], rng: np.random.Generator, cfg: 
     return allw[_subset(rng, allw.shape[0], cfg.n_neg)]
 
 
-def make_model(clf: Clf, cfg: TrainConfig, info: dict):
-    """Wrap a trained classifier as the engine's :class:`AcfModel` with the toolbox's detection options."""
+def make_model(clf: Clf, cfg: TrainConfig, info: dict, filters: np.ndarray | None = None):
+    """Wrap a trained classifier (and LDCF filters) as the engine's :class:`AcfModel` with the config's
+    detection options."""
     from pdnav_core.acf.model import AcfModel
 
-    return AcfModel.from_clf(clf, n_oct_up=cfg.n_oct_up, casc_thr=cfg.casc_thr, info=info)
+    return AcfModel.from_clf(clf, n_oct_up=cfg.n_oct_up, casc_thr=cfg.casc_thr, info=info,
+                             opts=cfg.detector_options(), filters=filters)
+
+
+def learn_filters(pos: np.ndarray, cfg: TrainConfig) -> np.ndarray:
+    """LDCF filters from the positive windows' (unfiltered) channels, as acfTrain's stage 0 (``chnsCorrelation``)."""
+    from pdnav_core.acf.ldcf import decorrelation_filters
+
+    plain = replace(cfg.detector_options(), n_filters=0)
+    return decorrelation_filters(window_channels(pos, plain), *cfg.ldcf)
 
 
 def make_detector(model):
@@ -219,17 +278,27 @@ def train_acf(cfg: TrainConfig, log: TrainLog | None = None):
     log(f"config: {asdict(cfg)}")
     t = time.perf_counter()
     pos = W.inria_positive_windows(pos_dir, cfg.n_pos, cfg.pos_dy, W.jitter_shifts(cfg.pos_n_trn, cfg.pos_m_trn))
-    x1 = window_features(pos)
+    opts, filters = cfg.detector_options(), None
+    if cfg.ldcf is not None:
+        filters = learn_filters(pos if cfg.pos_n_trn == 1 else W.inria_positive_windows(pos_dir, cfg.n_pos, cfg.pos_dy),
+                                cfg)
+        log(f"LDCF: {filters.shape[3]} filters of {filters.shape[0]}x{filters.shape[1]} per channel learned from "
+            f"the positives' local covariance")
+
+    def features(wins: np.ndarray) -> np.ndarray:
+        return window_features(wins, opts, filters)
+
+    x1 = features(pos)
     log(f"positives: {x1.shape[0]} windows from {pos_dir} (mirrors already in the set, no extra flip; "
         f"{cfg.pos_n_trn ** 2} jitter shifts per crop), "
         f"features {x1.shape[1]}, {time.perf_counter() - t:.1f}s")
     x0 = np.zeros((0, x1.shape[1]), dtype=np.float32)
     x_fixed = np.zeros((0, x1.shape[1]), dtype=np.float32)  # negatives cut from the positive crops
     if cfg.part_negatives:
-        x_fixed = window_features(W.inria_part_windows(pos_dir, cfg.n_pos, cfg.pos_dy))
+        x_fixed = features(W.inria_part_windows(pos_dir, cfg.n_pos, cfg.pos_dy))
         log(f"part-of-person negatives: {x_fixed.shape[0]} windows (kept in every stage)")
     if cfg.big_negatives:
-        x_big = window_features(W.inria_big_windows(pos_dir, cfg.n_pos, cfg.pos_dy))
+        x_big = features(W.inria_big_windows(pos_dir, cfg.n_pos, cfg.pos_dy))
         x_fixed = np.concatenate([x_fixed, x_big])
         log(f"too-big negatives: {x_big.shape[0]} windows (kept in every stage)")
     detector = None
@@ -237,7 +306,7 @@ def train_acf(cfg: TrainConfig, log: TrainLog | None = None):
     for stage, n_weak in enumerate(cfg.n_weak):
         t = time.perf_counter()
         wins = sample_negatives(neg_files, rng, cfg, detector)
-        x_new = window_features(wins)
+        x_new = features(wins)
         if stage > 0:
             keep = _subset(rng, x0.shape[0], max(cfg.n_neg, cfg.n_acc_neg) - x_new.shape[0])
             x0 = np.concatenate([x0[keep], x_new])
@@ -250,12 +319,13 @@ def train_acf(cfg: TrainConfig, log: TrainLog | None = None):
             raise DataNotFoundError(f"no negative windows in {neg_dir}")
         t = time.perf_counter()
         with _progress(n_weak, f"stage {stage} boosting") as bar:
-            clf = train_boosted(np.concatenate([x_fixed, x0]), x1, n_weak, rng, cfg.tree, cfg.casc_cal, progress=bar)
+            clf = train_boosted(np.concatenate([x_fixed, x0]), x1, n_weak, rng, cfg.tree, cfg.casc_cal, progress=bar,
+                                discrete=cfg.discrete)
         log(f"stage {stage}: {clf.n_weak} trees, first/last tree error {clf.errs[0]:.4f}/{clf.errs[-1]:.4f}, "
             f"final loss {clf.losses[-1]:.3e}, {time.perf_counter() - t:.1f}s")
-        detector = make_detector(make_model(clf, cfg, {"stage": stage}))
+        detector = make_detector(make_model(clf, cfg, {"stage": stage}, filters))
     total = time.perf_counter() - t_start
     log(f"done: {clf.n_weak} trees, total training time {total:.1f}s")
     info = {"trained_by": "pdnav train acf", "seed": cfg.seed, "train_seconds": round(total, 1),
             "n_pos": int(x1.shape[0]), "n_neg_final": int(x0.shape[0]), "n_weak": list(cfg.n_weak)}
-    return make_model(clf, cfg, info)
+    return make_model(clf, cfg, info, filters)

@@ -22,6 +22,9 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
     p.add_argument("--setting", choices=["near", "reasonable", "both"], default="both",
                    help="near: gt height >= 100 px; reasonable: >= 50 px (default: both)")
     p.add_argument("--plot", default=None, help="write a miss-rate/FPPI plot to this PNG")
+    p.add_argument("--ar", type=float, default=None,
+                   help="aspect-ratio standardisation (Caltech dbEval's aspectRatio, e.g. 0.41): detections and "
+                        "counted gt get width AR x height about their centre before matching (default: off)")
     p.add_argument("--perfect-rerank", action="store_true",
                    help="also report the bound for any rescoring of these boxes: every box matching a counted "
                         "person at IoU >= 0.5 ranked first")
@@ -43,20 +46,22 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
 def _run(args: argparse.Namespace) -> int:
     from pdnav_core.eval import (evaluate, frames_from_tables, load_ground_truth, perfect_rerank, plot_curves,
                                  read_mot_detections)
+    from pdnav_core.eval.detection import standardize_aspect
 
     gt = load_ground_truth(args.gt)
     det = read_mot_detections(args.det)
     frames = frames_from_tables(gt.boxes, det, gt.frame_ids)
     names = ["near", "reasonable"] if args.setting == "both" else [args.setting]
-    curves = [evaluate(frames, n) for n in names]
-    bounds = [evaluate(perfect_rerank(frames, n), n) for n in names] if args.perfect_rerank else []
+    per_setting = {n: frames if args.ar is None else standardize_aspect(frames, n, args.ar) for n in names}
+    curves = [evaluate(per_setting[n], n) for n in names]
+    bounds = [evaluate(perfect_rerank(per_setting[n], n), n) for n in names] if args.perfect_rerank else []
     print(f"{'setting':<11} {'LAMR':>7} {'R@0.1':>7} {'R@1':>7} {'gt':>6} {'frames':>6}")
     for c, tag in [(c, "") for c in curves] + [(b, " (perfect rerank)") for b in bounds]:
         print(f"{c.setting:<11} {100 * c.lamr:6.2f}% {100 * c.recall_at[0.1]:6.2f}% "
               f"{100 * c.recall_at[1.0]:6.2f}% {c.n_gt:6d} {c.n_frames:6d}{tag}")
     if args.plot:
         plot_curves(curves, args.plot, title=str(args.gt))
-    summary = {"gt": str(args.gt), "det": str(args.det), "results": [c.summary() for c in curves]}
+    summary = {"gt": str(args.gt), "det": str(args.det), "ar": args.ar, "results": [c.summary() for c in curves]}
     if bounds:
         summary["perfect_rerank"] = [b.summary() for b in bounds]
     print(json.dumps(summary))

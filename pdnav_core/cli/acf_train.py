@@ -13,7 +13,9 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
         description=(
             "Train an ACF pedestrian detector as the toolbox's acfDemoInria does: positives = the INRIA 96x160 "
             "crops (mirrors included), negatives = person-free images, stages of 32/128/512/2048 depth-2 trees "
-            "with hard-negative mining between stages. Writes the model (native npz) and its log PATH-stem_train.log."
+            "with hard-negative mining between stages. The channel and tree options of the toolbox's Caltech "
+            "models are available (--shrink 2 --soft-bin 1 --color-smooth 0 --max-depth 5 --real-boost, plus "
+            "--ldcf 5,4 for LDCF). Writes the model (native npz) and its log PATH-stem_train.log."
         ),
     )
     p.add_argument("--out", default="acf_model.npz", help="output model path (default: acf_model.npz)")
@@ -36,6 +38,19 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
                    help="add the window of a box 1.45x the person (IoU 0.48) of every crop as a negative")
     p.add_argument("--neg-flip", action="store_true", help="also mine the mirrored negative images")
     p.add_argument("--neg-scales", default="1", help="negative images resized by these factors (default: 1)")
+    p.add_argument("--shrink", type=int, choices=(2, 4), default=4,
+                   help="channel cell size in pixels, also the histogram bin size (default: 4; Caltech models: 2)")
+    p.add_argument("--soft-bin", type=int, choices=(0, 1), default=0,
+                   help="pGradHist.softBin: 1 = bilinear spatial histogram binning (default: 0; Caltech models: 1)")
+    p.add_argument("--color-smooth", type=float, default=1.0,
+                   help="pColor.smooth: convTri radius on LUV before the gradients (default: 1; Caltech models: 0)")
+    p.add_argument("--max-depth", type=int, default=2,
+                   help="tree depth; 2 gives complete trees, deeper ones variable shapes (default: 2; Caltech: 5)")
+    p.add_argument("--real-boost", action="store_true",
+                   help="real AdaBoost (leaves output half log-odds) instead of discrete (Caltech models use it)")
+    p.add_argument("--ldcf", default=None, metavar="W,N",
+                   help="LDCF: learn N decorrelating WxW filters per channel from the positives (paper: 5,4; "
+                        "needs --shrink 2) (default: none, plain ACF)")
     p.add_argument("--pos-dir", default="", help="INRIA 96x160 crops (default: shared inria/train_pos_96x160)")
     p.add_argument("--neg-dir", default="", help="negative images (default: shared negatives/)")
     p.set_defaults(func=_run)
@@ -62,6 +77,7 @@ def log_path_for(model_path: Path) -> Path:
 def _run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from pdnav_core.acf.boost import TreeParams
     from pdnav_core.acf.model import save_model
     from pdnav_core.acf.train import TrainConfig, TrainLog, train_acf
     from pdnav_core.errors import ConfigError
@@ -69,15 +85,21 @@ def _run(args: argparse.Namespace) -> int:
     try:
         n_weak = tuple(int(v) for v in args.n_weak.split(","))
         neg_scales = tuple(float(v) for v in args.neg_scales.split(","))
+        ldcf = None if args.ldcf is None else tuple(int(v) for v in args.ldcf.split(","))
+        tree = TreeParams(max_depth=args.max_depth)
     except ValueError:
-        raise ConfigError(f"--n-weak / --neg-scales must be comma-separated numbers, got "
-                          f"{args.n_weak!r} / {args.neg_scales!r}") from None
+        raise ConfigError(f"--n-weak / --neg-scales / --ldcf must be comma-separated numbers and --max-depth in "
+                          f"1..16, got {args.n_weak!r} / {args.neg_scales!r} / {args.ldcf!r} / {args.max_depth}") from None
+    if ldcf is not None and len(ldcf) != 2:
+        raise ConfigError(f"--ldcf must be W,N (filter width and count), got {args.ldcf!r}")
     extra = {} if args.pos_dy is None else {"pos_dy": args.pos_dy}
     cfg = TrainConfig(**extra, pos_dir=args.pos_dir, neg_dir=args.neg_dir, seed=args.seed, n_weak=n_weak,
                       n_neg=args.n_neg, n_acc_neg=args.n_acc_neg, n_per_neg=args.n_per_neg,
                       n_oct_up=args.n_oct_up, pos_n_trn=args.pos_n_trn,
                       pos_m_trn=args.pos_m_trn, part_negatives=args.part_negatives,
-                      big_negatives=args.big_negatives, neg_flip=args.neg_flip, neg_scales=neg_scales)
+                      big_negatives=args.big_negatives, neg_flip=args.neg_flip, neg_scales=neg_scales,
+                      shrink=args.shrink, soft_bin=args.soft_bin, color_smooth=args.color_smooth,
+                      discrete=not args.real_boost, ldcf=ldcf, tree=tree)
     log = TrainLog(echo=tqdm.write)
     model = train_acf(cfg, log)
     out = Path(args.out)

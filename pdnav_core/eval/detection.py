@@ -13,6 +13,10 @@ nine reference FPPI points ``logspace(-2, 0, 9)``, each read at the largest FPPI
 (``bbGt.compRoc`` + ``exp(mean(log(max(1e-10, mr))))``).
 
 Boxes are ``[x, y, w, h]`` in any consistent pixel convention (the protocol only uses overlaps).
+
+Aspect-ratio standardisation (:func:`standardize_aspect`, the Caltech evaluation's ``aspectRatio = .41``):
+every detection and every counted ground-truth box gets the width ``ar * h`` about its centre (``bbApply
+resize(bb, 1, 0, ar)``), so only position and height are scored; ignore boxes keep their shape.
 """
 
 from __future__ import annotations
@@ -227,6 +231,27 @@ def perfect_rerank(frames: Sequence[Frame], setting: Setting | str) -> list[Fram
         ov = overlaps(f.dt, f.gt[counted], np.zeros(int(counted.sum()), dtype=bool))
         hit = ov.max(axis=1) >= MATCH_THRESHOLD if ov.size else np.zeros(f.dt.shape[0], dtype=bool)
         out.append(Frame(f.gt, f.dt, f.scores + lift * hit, f.gt_ignore))
+    return out
+
+
+def standardize_aspect(frames: Sequence[Frame], setting: Setting | str, ar: float) -> list[Frame]:
+    """The frames with detections and counted gt (not ignore in ``setting``) resized to width ``ar * h`` about
+    their centres, heights kept (dbEval's ``aspectRatio``: ``loadGt`` resizes non-ignored gt, ``loadDt`` all)."""
+    if not ar > 0:
+        raise InputError(f"aspect ratio must be > 0, got {ar}")
+    st = SETTINGS[setting] if isinstance(setting, str) else setting
+
+    def resized(boxes: np.ndarray, which: np.ndarray) -> np.ndarray:
+        out = boxes.copy()
+        w = ar * boxes[which, 3]
+        out[which, 0] -= (w - boxes[which, 2]) / 2
+        out[which, 2] = w
+        return out
+
+    out = []
+    for f in frames:
+        counted = ~f.gt_ignore & (f.gt[:, 3] >= st.hmin) & (f.gt[:, 3] <= st.hmax)
+        out.append(Frame(resized(f.gt, counted), resized(f.dt, np.ones(f.dt.shape[0], bool)), f.scores, f.gt_ignore))
     return out
 
 
