@@ -10,11 +10,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+from pdnav_core.bench.viewer_page import PagePoller
 from pdnav_core.errors import PdnavError
 from pdnav_core.paths import PACKAGE_DIR
 from services.launch import Launcher
 from services.probe import Probe
-from services.viewer import PagePoller
 
 DEMO_DIR = PACKAGE_DIR / "data" / "demo"
 DEMO_CALIBRATION = DEMO_DIR / "vtest_calibration.yaml"
@@ -52,7 +52,7 @@ class PipelineSpec:
     viewer: bool = False
     viewer_port: int = 8765
     viewer_page: bool = False
-    """With ``viewer``: also load the page like one open browser tab does (services.viewer.PagePoller)."""
+    """With ``viewer``: also load the page like one open browser tab does (``pdnav_core.bench.viewer_page``)."""
 
 
 def _services(spec: PipelineSpec) -> list[tuple[str, str, list[str]]]:

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 from pdnav_core.acf.detector import AcfDetector, load_model_any
+from pdnav_core.bench.acf_small_people import compare_speed
 from pdnav_core.errors import ConfigError
 from pdnav_core.eval.detection import overlaps
-from pdnav_core.eval.small_people import compare_speed, with_n_oct_up
+from pdnav_core.eval.small_people import with_n_oct_up
 from pdnav_core.io.frames import read_image
 
 

@@ -92,8 +92,10 @@ def test_cli_sim_writes_plot_and_metrics(tmp_path: Path, capsys: pytest.CaptureF
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_cli_bench_planner_ends_with_json(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["bench", "planner", "--episodes", "2", "--replans", "2"]) == 0
+def test_cli_bench_planner_ends_with_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["bench", "planner", "--episodes", "2", "--replans", "2", "--results", str(tmp_path)]) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["bench"] == "planner" and summary["replans"] == 4
     assert 0 < summary["median_ms"] <= summary["p95_ms"]
+    record = json.loads((tmp_path / "planner.json").read_text())
+    assert record["figures"] == summary and record["command"].startswith("pdnav bench planner --episodes 2")

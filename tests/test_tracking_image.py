@@ -83,11 +83,12 @@ def test_track_command_on_tud_campus_ground_truth_boxes(tmp_path, shared, capsys
     assert m["mota"] > 95 and m["idf1"] > 95 and m["num_switches"] <= 2, m
 
 
-def test_bench_tracker_ends_with_a_json_line(capsys):
-    assert main(["bench", "tracker", "--frames", "30", "--association", "nn"]) == 0
+def test_bench_tracker_ends_with_a_json_line(tmp_path, capsys):
+    assert main(["bench", "tracker", "--frames", "30", "--association", "nn", "--results", str(tmp_path)]) == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert result["bench"] == "tracker" and {"nn_5", "nn_20", "nn_50"} <= set(result)
     assert all(result[k] > 0 for k in ("nn_5", "nn_20", "nn_50"))
+    assert json.loads((tmp_path / "tracker.json").read_text())["figures"] == result
 
 
 def test_second_box_on_a_tracked_person_starts_no_track():

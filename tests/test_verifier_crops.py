@@ -92,7 +92,7 @@ def test_shrinking_does_not_alias(axis: int) -> None:
 
 
 def test_bench_baseline_crops_agree_with_the_verifier_crops() -> None:
-    from pdnav_core.verifier.bench import area_resize_crops, random_proposals
+    from pdnav_core.bench.verifier import area_resize_crops, random_proposals
 
     rng = np.random.default_rng(5)
     img = cv2.GaussianBlur(rng.integers(0, 256, (480, 640, 3), dtype=np.uint8), (0, 0), 2.0)

@@ -1,4 +1,4 @@
-"""Commands ``pdnav track``, ``pdnav eval track`` and ``pdnav bench tracker``."""
+"""Commands ``pdnav track``, ``pdnav eval track`` and ``pdnav calib``."""
 
 from __future__ import annotations
 
@@ -51,11 +51,6 @@ def register(groups: dict) -> None:
     c.add_argument("--size", default="640x480", help="image size WxH (default 640x480)")
     c.add_argument("--max-reprojection", type=float, default=5.0, help="largest RMS reprojection error, px (default 5)")
     c.set_defaults(func=_calib)
-
-    b = groups["bench"].add_parser("tracker", help="ms per tracker update at 5, 20, 50 tracks")
-    b.add_argument("--frames", type=int, default=300, help="frames timed per size (default 300)")
-    b.add_argument("--association", choices=("nn", "nnjpda", "both"), default="both")
-    b.set_defaults(func=_bench)
 
 
 def _frame_rate(seq: Path, given: float | None) -> float:
@@ -183,19 +178,4 @@ def _calib(args: argparse.Namespace) -> int:
     rms = float(np.sqrt(np.mean(np.sum((pix - pairs[:, :2]) ** 2, axis=1))))
     print(f"{args.camera}: f = {cal.camera.fx:.1f} px, camera at ({c[0]:.2f}, {c[1]:.2f}, {c[2]:.2f}) m, "
           f"RMS reprojection {rms:.2f} px over {len(pairs)} pairs; wrote {args.out}")
-    return 0
-
-
-def _bench(args: argparse.Namespace) -> int:
-    from pdnav_core.tracking.benchmark import time_world_update
-
-    assocs = ("nn", "nnjpda") if args.association == "both" else (args.association,)
-    result: dict[str, dict[str, float]] = {}
-    for assoc in assocs:
-        for n in (5, 20, 50):
-            r = time_world_update(n, assoc, frames=args.frames)
-            print(f"{assoc:7s} {n:3d} walkers ({r['tracks']:.0f} confirmed tracks): "
-                  f"median {r['median_ms']:.3f} ms, p90 {r['p90_ms']:.3f} ms per update")
-            result[f"{assoc}_{n}"] = round(r["median_ms"], 4)
-    print(json.dumps({"bench": "tracker", "unit": "ms_per_update_median", **result}))
     return 0

@@ -1,4 +1,4 @@
-"""``pdnav train verifier``, ``pdnav eval verifier`` and ``pdnav bench verifier``: the CNN verifier's commands."""
+"""``pdnav train verifier``, ``pdnav eval verifier`` and ``pdnav export verifier``: the CNN verifier's commands."""
 
 from __future__ import annotations
 
@@ -88,17 +88,6 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
     x.add_argument("--calibration", type=int, default=CALIBRATION_CROPS,
                    help=f"training crops used for calibration (default: {CALIBRATION_CROPS})")
     x.set_defaults(func=cmd_export)
-
-    b = groups["bench"].add_parser("verifier", help="ms per frame at 1, 5, 20, 50 proposals; ends with a JSON line")
-    b.add_argument("--model", default="default", help="default | PATH.pt (default: default)")
-    b.add_argument("--frame", default=None,
-                   help="image the proposals are cut from (default: TUD-Stadtmitte frame 1, else a random image)")
-    b.add_argument("--repeats", type=int, default=30, help="timed frames per count (default: 30)")
-    b.add_argument("--threads", type=int, default=2, help="torch threads (default: 2)")
-    b.add_argument("--no-compile", action="store_true", help="eager PyTorch instead of the frozen TorchScript graph")
-    b.add_argument("--backend", choices=("auto", "int8", "torch"), default="auto",
-                   help="auto: int8 ONNX when exported, else torch (default: auto)")
-    b.set_defaults(func=cmd_bench)
 
 
 def _shared(*parts: str) -> Path:
@@ -300,37 +289,4 @@ def _eval_on_sequence(args: argparse.Namespace) -> int:
     res = {"sequence": str(args.sequence), "proposals": int(len(labels)), "pedestrians": int(labels.sum()),
            "auc_acf_score": roc_auc(acf, labels), "auc_cnn_logit": roc_auc(logits, labels), "backend": verifier.backend}
     print(json.dumps(res))
-    return 0
-
-
-def cmd_bench(args: argparse.Namespace) -> int:
-    import numpy as np
-    import torch
-
-    from pdnav_core.errors import DataNotFoundError
-    from pdnav_core.verifier.bench import COUNTS, bench_crops, bench_verifier
-    from pdnav_core.verifier.dataset import read_rgb
-    from pdnav_core.verifier.verifier import load_verifier
-
-    torch.set_num_threads(args.threads)
-    if args.frame:
-        image = read_rgb(Path(args.frame))
-    else:
-        try:
-            image = read_rgb(_shared("datasets", "mot15", "TUD-Stadtmitte", "img1", "000001.jpg"))
-        except DataNotFoundError:
-            image = np.random.default_rng(0).integers(0, 256, (480, 640, 3), dtype=np.uint8)
-    v = load_verifier(args.model, mode="paper", compile=not args.no_compile, backend=args.backend)
-    res = bench_verifier(v, image, COUNTS, repeats=args.repeats)
-    crops = bench_crops(image, COUNTS, repeats=args.repeats)
-    cfg = v.net.config
-    name = cfg.backbone + (f"[{cfg.num_blocks} blocks]" if cfg.backbone == "lite0" else "") + f" {v.backend}"
-    for n, ms in res.items():
-        print(f"{name}: {n:3d} proposals: {ms:8.2f} ms per frame (crops alone {crops[n][0]:.2f} ms, "
-              f"one INTER_AREA resize per crop {crops[n][1]:.2f} ms)")
-    print(json.dumps({"ms_per_frame": {str(n): round(ms, 3) for n, ms in res.items()}, "threads": args.threads,
-                      "crop_ms_per_frame": {str(n): round(c[0], 3) for n, c in crops.items()},
-                      "area_resize_crop_ms_per_frame": {str(n): round(c[1], 3) for n, c in crops.items()},
-                      "backbone": cfg.backbone, "num_blocks": cfg.num_blocks, "backend": v.backend,
-                      "compiled": not args.no_compile}))
     return 0

@@ -23,7 +23,7 @@ Public API (all units metres, seconds, radians; world frame)::
 in a static obstacle (the goal also within the robot radius of one); everything else is a status. Replanning to
 the same goal reuses the static cost-to-go computed for the first plan to it. Modules: ``grid`` (map), ``social``
 (personal space, passing side, prediction), ``astar`` (numba search), ``planner``, ``replan``, ``sim`` and
-``scenarios`` (closed-loop simulator behind ``pdnav sim``), ``bench`` (``pdnav bench planner``).
+``scenarios`` (closed-loop simulator behind ``pdnav sim``); ``pdnav bench planner`` is :mod:`pdnav_core.bench.planner`.
 """
 
 from pdnav_core.planning.grid import OccupancyGrid
