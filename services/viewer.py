@@ -25,7 +25,6 @@ longest ago evicted), frame bytes (``--frame-memory``), service rows (MAX_SERVIC
 from __future__ import annotations
 
 import argparse
-import json
 import threading
 import time
 from collections import OrderedDict, deque
@@ -404,44 +403,6 @@ def load_floor_map(path: str) -> tuple[dict[str, Any], bytes]:
     meta = {"url": "api/map.png", "resolution": grid.resolution, "origin": [float(grid.origin[0]),
             float(grid.origin[1])], "width": nx, "height": ny}
     return meta, png.tobytes()
-
-
-# ------------------------------------------------------------------------------------------- page poller
-class PagePoller:
-    """Stands in for one open viewer page (benchmarks): on a thread, fetches ``api/state`` and then the frame
-    it names, as viewer.js does, ``period`` seconds after each round."""
-
-    def __init__(self, url: str, period: float = 0.1) -> None:
-        self.url = url.rstrip("/") + "/"
-        self.period = period
-        self.rounds = 0
-        self.frames = 0
-        self.failures = 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._loop, name="viewer:page", daemon=True)
-        self._thread.start()
-
-    def _get(self, path: str) -> bytes:
-        import urllib.request
-
-        with urllib.request.urlopen(self.url + path, timeout=5) as reply:
-            return reply.read()
-
-    def _loop(self) -> None:
-        while not self._stop.wait(self.period):
-            try:
-                state = json.loads(self._get("api/state"))
-                for cam in state["cameras"]:
-                    if cam.get("frame"):
-                        self._get(cam["frame"])
-                        self.frames += 1
-                self.rounds += 1
-            except OSError:
-                self.failures += 1  # not up yet, or a frame that left the buffer: the page retries too
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=10)
 
 
 # ---------------------------------------------------------------------------------------------- serve
