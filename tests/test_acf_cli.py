@@ -64,3 +64,20 @@ def test_bench_ends_with_json_line(folder, mat_path, capsys):
     result = json.loads(last)
     assert result["frames"] == 1 and result["ms_per_frame"] > 0  # 3 frames, 2 of them warm-up
     assert result["fps"] == pytest.approx(1000 / result["ms_per_frame"], rel=1e-3)
+
+
+@pytest.mark.parametrize("name", ["AcfCaltech+", "LdcfCaltech"])
+def test_detect_and_bench_with_the_caltech_models(folder, shared, tmp_path, capsys, name):
+    """The Caltech toolbox models (refused before they were ported) run in `pdnav detect` and `pdnav bench acf`."""
+    from pdnav_core.acf.reference import toolbox_model_parts
+
+    model = str(require_path(shared.joinpath(*toolbox_model_parts(name))))
+    out = tmp_path / "det.txt"
+    assert main(["detect", str(folder), "--out", str(out), "--model", model, "--no-verifier"]) == 0
+    det = load_detector(model)
+    want = sum(det.detect(read_image(f)).shape[0] for f in sorted(folder.iterdir()))
+    assert read_mot(out).shape[0] == want > 0
+    capsys.readouterr()
+    assert main(["bench", "acf", str(folder), "--model", model]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["model"] == model and result["frames"] == 1 and result["ms_per_frame"] > 0

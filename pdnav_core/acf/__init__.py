@@ -6,6 +6,10 @@ Detection::
     det = load_detector("default" | "model.npz" | "AcfInriaDetector.mat", fast=True)
     boxes = det.detect(rgb)   # (n, 5) float64 [x, y, w, h, score], toolbox coordinates, by decreasing score
 
+Every toolbox model loads: ``AcfInriaDetector``, the small-people ``AcfCaltech+Detector`` (softBin 1, shrink 2,
+depth-5 trees) and the LDCF models (``LdcfCaltechDetector``, ``LdcfInriaDetector``: decorrelating filters on
+every pyramid level, :mod:`pdnav_core.acf.ldcf`); see ``shared/docs/ACF_SPEC_CALTECH.md``.
+
 Channel functions (``H x W x C`` arrays, float32 unless stated): :func:`rgb_to_luv`, :func:`conv_tri`,
 :func:`im_resample`, :func:`chns_compute`. Models: :class:`AcfModel`, :func:`save_model`, :func:`load_model`
 (native npz), :func:`load_toolbox_model` (.mat). See ``shared/docs/ACF_SPEC.md`` for the algorithm.

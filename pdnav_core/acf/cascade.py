@@ -1,4 +1,7 @@
-"""acfDetect1: the sliding-window soft cascade of boosted trees (spec §9), as numba kernels.
+"""acfDetect1: the sliding-window soft cascade of boosted trees (spec §9, §C10), as numba kernels.
+
+Complete depth-2 trees (the INRIA model) have a specialised kernel; trees of any other shape (the Caltech and
+LDCF models' variable-depth trees, up to depth 5) are walked by ``child`` a fixed number of steps.
 
 The score of a window is a sequential float32 sum of tree outputs in tree order, with the rejection test after
 every tree, exactly as the C++ code; numba (``fastmath`` off) keeps that order, so the scores are bit-exact.

@@ -122,7 +122,7 @@ def im_resample(x: np.ndarray, h: int, w: int, nrm: float = 1.0, fast: bool = Tr
 
 
 def chns_compute(luv: np.ndarray, opts: ChnsOptions = ChnsOptions(), fast: bool = True) -> np.ndarray:
-    """chnsCompute on an ``H x W x 3`` float32 LUV image -> ``(H/4) x (W/4) x 10`` float32 channels.
+    """chnsCompute on an ``H x W x 3`` float32 LUV image -> ``(H/shrink) x (W/shrink) x 10`` float32 channels.
 
     Channel order L, U, V, gradient magnitude, orientation bins 0..5; no smoothing or padding (acfTrain
     applies ``conv_tri(chns, 1)`` itself; the pyramid adds both).

@@ -23,7 +23,7 @@ TRAIN_COMMAND = "pdnav train acf"
 
 
 class AcfDetector:
-    """An ACF pedestrian detector: ``detect(rgb)`` returns boxes exactly as the toolbox's acfDetect.
+    """An ACF (or LDCF) pedestrian detector: ``detect(rgb)`` returns boxes exactly as the toolbox's acfDetect.
 
     ``fast=True`` runs the numba kernels (bit-identical to the numpy reference, several times faster);
     ``fast=False`` runs the numpy reference of the toolbox's "exact" build (for parity checks).

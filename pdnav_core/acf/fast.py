@@ -10,6 +10,7 @@ All kernels take and return C-contiguous ``(C, H, W)`` float32 plane stacks and 
 
 from __future__ import annotations
 
+import threading
 from functools import lru_cache
 
 import numba
@@ -394,16 +395,15 @@ def _fma32(typingctx, a, b, c):  # pragma: no cover - compiled into the kernels
 
 
 @numba.njit(**_JIT)
-def _ldcf_conv_kernel(level, kernels):  # pragma: no cover - jitted
+def _ldcf_conv_kernel(level, kernels, out):  # pragma: no cover - jitted
     """conv2(·, K, 'same') of every channel with every bank: ``kernels`` (n_filters, C, kw, kw) float32 ->
-    ``(n_filters*C, h, w)``; per output, fused terms in the reference's order (source column ascending, then
-    source row descending), vectorised across the output row. The level is zero-padded, so terms outside it
-    add ``K*0`` (no change to the sum's bits)."""
+    ``out`` (n_filters*C, h, w); per output, fused terms in the reference's order (source column ascending,
+    then source row descending), vectorised across the output row, five source rows per pass over it. The
+    level is zero-padded, so terms outside it add ``K*0`` (no change to the sum's bits)."""
     n_chn, h, w = level.shape
     n_f, _, kw, _ = kernels.shape
     o = kw // 2
     xp = np.zeros((h + 2 * o, w + 2 * o), np.float32)
-    out = np.empty((n_f * n_chn, h, w), np.float32)
     for c in range(n_chn):
         for r in range(h):
             xp[o + r, o:o + w] = level[c, r]
@@ -413,21 +413,52 @@ def _ldcf_conv_kernel(level, kernels):  # pragma: no cover - jitted
                 acc = out[f * n_chn + c, r]
                 acc[:] = 0.0
                 for v in range(kw - 1, -1, -1):
-                    for u in range(kw):
+                    c0 = 2 * o - v
+                    u = 0
+                    while u + 5 <= kw:
+                        k0, k1, k2, k3, k4 = k[u, v], k[u + 1, v], k[u + 2, v], k[u + 3, v], k[u + 4, v]
+                        top = r + 2 * o - u
+                        s0, s1, s2 = xp[top, c0:c0 + w], xp[top - 1, c0:c0 + w], xp[top - 2, c0:c0 + w]
+                        s3, s4 = xp[top - 3, c0:c0 + w], xp[top - 4, c0:c0 + w]
+                        for s in range(w):
+                            a = _fma32(k0, s0[s], acc[s])
+                            a = _fma32(k1, s1[s], a)
+                            a = _fma32(k2, s2[s], a)
+                            a = _fma32(k3, s3[s], a)
+                            acc[s] = _fma32(k4, s4[s], a)
+                        u += 5
+                    while u < kw:
                         kk = k[u, v]
-                        src = xp[r + 2 * o - u, 2 * o - v:2 * o - v + w]
+                        src = xp[r + 2 * o - u, c0:c0 + w]
                         for s in range(w):
                             acc[s] = _fma32(kk, src[s], acc[s])
+                        u += 1
     return out
 
 
+_SCRATCH = threading.local()
+
+
+def _scratch(n: int) -> np.ndarray:
+    """A float32 buffer of ``n`` elements, reused by the calling thread (a fresh array of tens of MB costs a page
+    fault per 4 KiB at first touch, in every call)."""
+    buf = getattr(_SCRATCH, "buf", None)
+    if buf is None or buf.size < n:
+        buf = np.empty(n, np.float32)
+        _SCRATCH.buf = buf
+    return buf[:n]
+
+
 def ldcf_planes(level: np.ndarray, filters: np.ndarray) -> np.ndarray:
-    """Fast :func:`pdnav_core.acf.ldcf.ldcf_planes`: filtered ``(C*n, h, w)``, then halved with imResample."""
+    """Fast :func:`pdnav_core.acf.ldcf.ldcf_planes`: filtered ``(C*n, h, w)`` (in a reused buffer), then halved
+    with imResample into a new array."""
     from pdnav_core.acf.ldcf import halved_size
 
     kernels = np.ascontiguousarray(np.transpose(filters, (3, 2, 0, 1)), dtype=np.float32)
-    out = _ldcf_conv_kernel(np.ascontiguousarray(level, dtype=np.float32), kernels)
-    return resample_planes(out, *halved_size(*level.shape[1:]), 1.0)
+    n_out, (h, w) = kernels.shape[0] * kernels.shape[1], level.shape[1:]
+    out = _scratch(n_out * h * w).reshape(n_out, h, w)
+    _ldcf_conv_kernel(np.ascontiguousarray(level, dtype=np.float32), kernels, out)
+    return resample_planes(out, *halved_size(h, w), 1.0)
 
 
 # ------------------------------------------------------------------------------------------------ resampling

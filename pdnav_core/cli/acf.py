@@ -109,7 +109,8 @@ def _bench_cmd(args: argparse.Namespace) -> int:
     print(f"ACF detect ({'exact numpy' if args.exact else 'fast numba'} path), {len(wall)} frames of {w}x{h} "
           f"after {warm} warm-up, one thread: median {ms:.2f} ms, mean {1000 * np.mean(wall):.2f} ms, "
           f"min {1000 * np.min(wall):.2f} ms; median CPU time {1000 * np.median(cpu):.2f} ms; {boxes} boxes")
-    print(json.dumps({"ms_per_frame": round(ms, 3), "fps": round(1000 / ms, 2), "frames": len(wall),
+    print(json.dumps({"model": str(args.model), "ms_per_frame": round(ms, 3), "fps": round(1000 / ms, 2),
+                      "frames": len(wall),
                       "cpu_ms_per_frame": round(1000 * float(np.median(cpu)), 3),
                       "path": "exact" if args.exact else "fast", "size": [w, h]}))
     return 0
