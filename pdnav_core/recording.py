@@ -6,7 +6,7 @@ original timing.
 Layout of a pdnav recording:
 
 - one **schema** per message type of ``pdnav_core.schema`` that occurs, named ``pdnav.<type>`` (e.g.
-  ``pdnav.tracks``), encoding ``jsonschema`` (generated from the schema module's field kinds, units and docs);
+  ``pdnav.tracks``), encoding ``jsonschema`` (``pdnav_core.schema.json_schema``, generated from the declaration);
 - one **channel** per key expression, its topic the full key (e.g. ``pdnav/default/tracks``), metadata
   ``{"pdnav_root": "<prefix>/<site>"}``, message encoding ``msgpack`` (default: the payloads exactly as they were
   on the wire, the MCAP registry's msgpack encoding) or ``json`` (the same maps as UTF-8 JSON, binary fields as
@@ -30,18 +30,18 @@ import threading
 import time
 from base64 import b64decode, b64encode
 from contextlib import contextmanager
-from dataclasses import MISSING, dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Iterator
 
 import msgpack
 
 from pdnav_core.errors import DataNotFoundError, InputError
-from pdnav_core.schema import MESSAGE_TYPES, SCHEMA_VERSION, Message, SchemaError, Track, decode_any
+from pdnav_core.schema import (JSON_SCHEMA_PREFIX, MESSAGE_TYPES, SCHEMA_VERSION, Frame, Message, SchemaError,
+                               decode_any, json_schema)
 
 MESSAGE_ENCODINGS = ("msgpack", "json")
 SCHEMA_ENCODING = "jsonschema"
-SCHEMA_PREFIX = "pdnav."
 PROFILE = ""
 """No MCAP profile: msgpack + jsonschema are described by the MCAP registry, not by a profile."""
 
@@ -50,74 +50,7 @@ class RecordingError(InputError):
     """An MCAP file that is truncated, corrupt or not a pdnav recording (the message names the file)."""
 
 
-# ------------------------------------------------------------------------------------------ JSON schema
-_NUMBER = {"type": "number"}
-_ROWS = {"boxes": 5, "points": 2, "matrix3": 3, "matrix2": 2}
-"""Numbers per row of the list-of-rows field kinds."""
-
-
-def _kind_schema(kind: str) -> dict[str, Any]:
-    """The JSON schema of one wire field kind (see ``pdnav_core.schema._VALIDATORS``)."""
-    if kind in ("name", "str"):
-        return {"type": "string"}
-    if kind == "int":
-        return {"type": "integer", "minimum": 0}
-    if kind == "float":
-        return dict(_NUMBER)
-    if kind == "bytes":
-        # Foxglove's JSON-schema convention for binary fields (msgpack bin on the wire).
-        return {"type": "string", "contentEncoding": "base64"}
-    if kind in _ROWS:
-        cols = _ROWS[kind]
-        return {"type": "array", "items": {"type": "array", "items": dict(_NUMBER), "minItems": cols,
-                                           "maxItems": cols}}
-    if kind == "vector":
-        return {"type": "array", "items": dict(_NUMBER)}
-    if kind == "int_list":
-        return {"type": "array", "items": {"type": "integer", "minimum": 0}}
-    if kind == "float_map":
-        return {"type": "object", "additionalProperties": dict(_NUMBER)}
-    if kind == "int_map":
-        return {"type": "object", "additionalProperties": {"type": "integer", "minimum": 0}}
-    if kind == "latency":
-        return {"type": "object", "additionalProperties": {"type": "object", "additionalProperties": dict(_NUMBER)}}
-    if kind == "tracks":
-        return {"type": "array", "items": _fields_schema(Track)}
-    if kind == "frame":
-        return {"anyOf": [_fields_schema(MESSAGE_TYPES["frame"]), {"type": "null"}]}
-    raise KeyError(f"no JSON schema for field kind {kind!r}")
-
-
-def _fields_schema(cls: type[Message]) -> dict[str, Any]:
-    props: dict[str, Any] = {}
-    required = []
-    for f in fields(cls):
-        meta = f.metadata
-        prop = _kind_schema(meta["kind"])
-        prop["description"] = meta["doc"] + (f" [{meta['unit']}]" if meta["unit"] else "")
-        props[f.name] = prop
-        if f.default is MISSING and f.default_factory is MISSING:
-            required.append(f.name)
-    return {"type": "object", "title": f"{SCHEMA_PREFIX}{cls.TYPE}", "description": (cls.__doc__ or "").strip(),
-            "properties": props, "required": required}
-
-
-def json_schema(message_type: str) -> dict[str, Any]:
-    """The JSON schema (draft 2020-12) of a wire message type, envelope fields ``v`` and ``type`` included."""
-    cls = MESSAGE_TYPES.get(message_type)
-    if cls is None:
-        raise SchemaError(f"unknown message type {message_type!r}")
-    schema = _fields_schema(cls)
-    schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
-    schema["properties"] = {
-        "v": {"const": SCHEMA_VERSION, "description": "schema version"},
-        "type": {"const": message_type, "description": "message type"},
-        **schema["properties"],
-    }
-    schema["required"] = ["v", "type", *schema["required"]]
-    return schema
-
-
+# ------------------------------------------------------------------------------------------ messages
 def message_type(payload: bytes) -> tuple[str, float | None]:
     """The type of a wire payload (fully validated) and its ``stamp`` field (None without one); SchemaError
     for anything that is not a valid pdnav message."""
@@ -139,12 +72,12 @@ def _jsonable(value: Any) -> Any:
 
 def _unbase64(cls: type[Message], obj: dict[str, Any]) -> None:
     """Turn the base64 strings of ``cls``'s binary fields in ``obj`` back into bytes (in place)."""
-    for f in fields(cls):
+    for f in cls.wire_fields():
         value = obj.get(f.name)
-        if f.metadata["kind"] == "bytes" and isinstance(value, str):
+        if f.kind_name == "bytes" and isinstance(value, str):
             obj[f.name] = b64decode(value, validate=True)
-        elif f.metadata["kind"] == "frame" and isinstance(value, dict):
-            _unbase64(MESSAGE_TYPES["frame"], value)
+        elif f.kind_name == "frame" and isinstance(value, dict):
+            _unbase64(Frame, value)
 
 
 def wire_to_json(payload: bytes) -> bytes:
@@ -211,7 +144,7 @@ class RecordingWriter:
                 schema = self._schemas.get(kind)
                 if schema is None:
                     schema = self._schemas[kind] = self._writer.register_schema(
-                        f"{SCHEMA_PREFIX}{kind}", SCHEMA_ENCODING, json.dumps(json_schema(kind)).encode())
+                        f"{JSON_SCHEMA_PREFIX}{kind}", SCHEMA_ENCODING, json.dumps(json_schema(kind)).encode())
                 channel = self._channels[key] = self._writer.register_channel(
                     key, self.encoding, schema, {"pdnav_root": self.root})
             seq = self._seq.get(key, 0)

@@ -3,9 +3,12 @@
 Each message is one msgpack map with two envelope fields, ``v`` (the schema version, ``SCHEMA_VERSION``)
 and ``type`` (the message type name), plus the message's own fields. Decoding checks the size, the
 msgpack framing, the version, the type and every field's type and shape, and raises ``SchemaError``
-naming the problem, so a service can log it, count it and keep going. ``docs/WIRE_SCHEMA.md`` documents
-the same layout for clients that use only Zenoh and msgpack; a test checks that every field here is
-documented there.
+naming the problem, so a service can log it, count it and keep going.
+
+This module is the one declaration of the wire: every field kind (``KINDS``: its check, its wire form, its JSON
+schema, its type in the docs), every message and field (with unit and meaning), the key layout (``KEY_LAYOUT``)
+and the limits. ``json_schema`` (the MCAP recordings' schemas) and ``docs/WIRE_SCHEMA.md`` (written by
+``python -m pdnav_core.schema_doc``; a test fails when the committed file differs) are generated from it.
 
 Conventions: times are seconds since the Unix epoch (float, wall clock of the publishing host);
 image boxes are ``[x, y, w, h, score]`` in pixels, top-left corner, 1-based like the ACF toolbox and
@@ -18,14 +21,14 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import MISSING, dataclass, field, fields
-from typing import Any, ClassVar
+from typing import Any, Callable, ClassVar
 
-import cv2
 import msgpack
 import numpy as np
 
 from pdnav_core.errors import ConfigError, InputError
-from pdnav_core.io.jpeg import jpeg_header
+from pdnav_core.geometry.calibration import Calibration, make_calibration
+from pdnav_core.io.jpeg import decode_jpeg, encode_jpeg, jpeg_header
 
 SCHEMA_VERSION = 1
 MAX_PAYLOAD_BYTES = 32 * 1024 * 1024
@@ -82,7 +85,8 @@ def _meta(kind: str, unit: str, doc: str) -> dict[str, str]:
 
 
 def _f(kind: str, unit: str, doc: str, default: Any = MISSING) -> Any:
-    """A dataclass field carrying its wire kind, unit and doc (used for validation and for the docs test)."""
+    """A dataclass field carrying its wire kind (a key of ``KINDS``), unit and doc: the declaration that
+    validation, the wire form, the JSON schemas and docs/WIRE_SCHEMA.md are generated from."""
     if default is MISSING:
         return field(metadata=_meta(kind, unit, doc))
     if isinstance(default, (list, dict, np.ndarray)):
@@ -235,72 +239,126 @@ def clip_boxes(boxes: np.ndarray, width: int, height: int, where: str) -> np.nda
     return out
 
 
-_VALIDATORS = {
-    "name": _check_name,
-    "str": _check_str,
-    "int": _check_int,
-    "float": _check_float,
-    "bytes": _check_bytes,
-    "points": lambda v, w: _check_points(v, w),
-    "vector": _check_vector,
-    "matrix3": lambda v, w: _check_matrix(v, w, 3, 3),
-    "matrix2": lambda v, w: _check_matrix(v, w, 2, 2),
-    "int_list": _check_int_list,
-    "float_map": _check_float_map,
-    "int_map": _check_int_map,
-    "latency": _check_latency,
-    "tracks": _check_tracks,
-}
-_LIMITED_VALIDATORS = {"boxes": _check_boxes, "frame": _check_frame}
-"""Validators of the kinds that ``Limits`` bound: called with the receiver's limits as a third argument."""
+@dataclass(frozen=True)
+class Kind:
+    """One wire field kind, declared once: ``check(value, where, limits)`` validates and converts a received
+    value, ``to_wire`` gives its msgpack form, ``json`` its JSON schema (a function, since ``tracks`` and
+    ``frame`` refer to message classes declared below) and ``doc`` its type in docs/WIRE_SCHEMA.md."""
+
+    check: Callable[[Any, str, Limits], Any]
+    to_wire: Callable[[Any], Any]
+    json: Callable[[], dict[str, Any]]
+    doc: str
 
 
-def _validate(kind: str, value: Any, where: str, limits: Limits) -> Any:
-    if kind in _LIMITED_VALIDATORS:
-        return _LIMITED_VALIDATORS[kind](value, where, limits)
-    return _VALIDATORS[kind](value, where)
+def _unlimited(check: Callable[[Any, str], Any]) -> Callable[[Any, str, Limits], Any]:
+    return lambda value, where, _limits: check(value, where)
 
 
-def _to_wire(kind: str, value: Any) -> Any:
-    if kind in ("boxes", "points", "matrix3", "matrix2", "vector"):
-        return np.asarray(value, dtype=np.float64).tolist()
-    if kind == "tracks":
-        return [t.to_wire() for t in value]
-    if kind == "frame":
-        return None if value is None else value.to_wire()
-    if kind == "float":
-        return float(value)
-    if kind == "int":
-        return int(value)
+def _same(value: Any) -> Any:
     return value
 
 
+def _float_list(value: Any) -> Any:
+    return np.asarray(value, dtype=np.float64).tolist()
+
+
+_NUMBER: dict[str, Any] = {"type": "number"}
+_COUNT: dict[str, Any] = {"type": "integer", "minimum": 0}
+
+
+def _rows_json(cols: int) -> Callable[[], dict[str, Any]]:
+    return lambda: {"type": "array", "items": {"type": "array", "items": dict(_NUMBER), "minItems": cols,
+                                               "maxItems": cols}}
+
+
+KINDS: dict[str, Kind] = {
+    "name": Kind(_unlimited(_check_name), _same, lambda: {"type": "string"},
+                 "str (name: letters, digits, `_-.`)"),
+    "str": Kind(_unlimited(_check_str), _same, lambda: {"type": "string"}, "str"),
+    "int": Kind(_unlimited(_check_int), int, lambda: dict(_COUNT), "int (>= 0)"),
+    "float": Kind(_unlimited(_check_float), float, lambda: dict(_NUMBER), "float (finite)"),
+    # Foxglove's JSON-schema convention for binary fields (msgpack bin on the wire)
+    "bytes": Kind(_unlimited(_check_bytes), _same, lambda: {"type": "string", "contentEncoding": "base64"}, "bin"),
+    "boxes": Kind(_check_boxes, _float_list, _rows_json(5), "array of [float x5]"),
+    "points": Kind(_unlimited(_check_points), _float_list, _rows_json(2), "array of [float x2]"),
+    "vector": Kind(_unlimited(_check_vector), _float_list, lambda: {"type": "array", "items": dict(_NUMBER)},
+                   "array of float"),
+    "matrix3": Kind(_unlimited(lambda v, w: _check_matrix(v, w, 3, 3)), _float_list, _rows_json(3),
+                    "3 arrays of [float x3]"),
+    "matrix2": Kind(_unlimited(lambda v, w: _check_matrix(v, w, 2, 2)), _float_list, _rows_json(2),
+                    "2 arrays of [float x2]"),
+    "int_list": Kind(_unlimited(_check_int_list), _same, lambda: {"type": "array", "items": dict(_COUNT)},
+                     "array of int"),
+    "float_map": Kind(_unlimited(_check_float_map), _same,
+                      lambda: {"type": "object", "additionalProperties": dict(_NUMBER)}, "map str -> float"),
+    "int_map": Kind(_unlimited(_check_int_map), _same,
+                    lambda: {"type": "object", "additionalProperties": dict(_COUNT)}, "map str -> int"),
+    "latency": Kind(_unlimited(_check_latency), _same,
+                    lambda: {"type": "object",
+                             "additionalProperties": {"type": "object", "additionalProperties": dict(_NUMBER)}},
+                    "map str -> map str -> float"),
+    "tracks": Kind(_unlimited(_check_tracks), lambda value: [t.to_wire() for t in value],
+                   lambda: {"type": "array", "items": fields_schema(Track)}, "array of `track` maps"),
+    "frame": Kind(_check_frame, lambda value: None if value is None else value.to_wire(),
+                  lambda: {"anyOf": [fields_schema(Frame), {"type": "null"}]}, "`frame` map (no envelope) or nil"),
+}
+"""Every field kind a message may declare (``_f(kind, ...)``)."""
+
+
 # ------------------------------------------------------------------------------------------- messages
+@dataclass(frozen=True)
+class WireField:
+    """One declared field of a message: its name, kind, unit, meaning and whether it is required."""
+
+    name: str
+    kind_name: str
+    kind: Kind
+    unit: str
+    doc: str
+    required: bool
+
+
+_DEFAULT_LIMITS = Limits()
+
+
 @dataclass
 class Message:
     """Base of every wire message: ``encode()`` to msgpack bytes, ``decode(bytes)`` with validation."""
 
     TYPE: ClassVar[str] = ""
 
+    @classmethod
+    def wire_fields(cls) -> tuple[WireField, ...]:
+        """The declared fields of this message type in wire order (read once from the dataclass fields)."""
+        declared = cls.__dict__.get("_wire_fields")
+        if declared is None:
+            declared = tuple(
+                WireField(f.name, f.metadata["kind"], KINDS[f.metadata["kind"]], f.metadata["unit"], f.metadata["doc"],
+                          f.default is MISSING and f.default_factory is MISSING)
+                for f in fields(cls))
+            cls._wire_fields = declared  # type: ignore[attr-defined]
+        return declared
+
     def to_wire(self) -> dict[str, Any]:
         """The message as a plain map (without the envelope)."""
-        return {f.name: _to_wire(f.metadata["kind"], getattr(self, f.name)) for f in fields(self)}
+        return {f.name: f.kind.to_wire(getattr(self, f.name)) for f in self.wire_fields()}
 
     @classmethod
     def from_wire(cls, obj: Any, where: str | None = None, limits: Limits | None = None) -> Any:
         """Validate a plain map and build the message within ``limits`` (default ``Limits()``); raises
         SchemaError naming the bad field (LimitError naming the bound)."""
         where = where or cls.TYPE
-        limits = limits or Limits()
+        limits = limits or _DEFAULT_LIMITS
         if not isinstance(obj, dict):
             raise SchemaError(f"{where}: expected a map, got {type(obj).__name__}")
         values: dict[str, Any] = {}
-        for f in fields(cls):
+        for f in cls.wire_fields():
             if f.name not in obj:
-                if f.default is MISSING and f.default_factory is MISSING:
+                if f.required:
                     raise SchemaError(f"{where}: missing field {f.name!r}")
                 continue
-            values[f.name] = _validate(f.metadata["kind"], obj[f.name], f"{where}.{f.name}", limits)
+            values[f.name] = f.kind.check(obj[f.name], f"{where}.{f.name}", limits)
         msg = cls(**values)
         msg.validate()
         msg.check_limits(limits, where)
@@ -377,14 +435,13 @@ class Frame(Message):
         """Build a frame from an RGB uint8 HxWx3 image, JPEG-compressed at ``quality`` or raw bgr8."""
         if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
             raise InputError(f"frame image: expected uint8 HxWx3 RGB, got {rgb.dtype} {rgb.shape}")
-        bgr = np.ascontiguousarray(rgb[:, :, ::-1])
         if encoding == "jpeg":
-            ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
-            if not ok:
-                raise InputError("frame image: JPEG encoding failed")
-            data = buf.tobytes()
+            try:
+                data = encode_jpeg(rgb, quality)
+            except InputError as exc:
+                raise InputError(f"frame image: {exc}") from None
         elif encoding == "bgr8":
-            data = bgr.tobytes()
+            data = np.ascontiguousarray(rgb[:, :, ::-1]).tobytes()
         else:
             raise InputError(f"frame encoding: expected one of {ENCODINGS}, got {encoding!r}")
         return cls(camera, seq, stamp, rgb.shape[1], rgb.shape[0], encoding, data)
@@ -396,20 +453,18 @@ class Frame(Message):
         check_pixels(self.width, self.height, max_pixels, where)
         if self.encoding == "bgr8":
             bgr = np.frombuffer(self.data, np.uint8).reshape(self.height, self.width, 3)
-        else:
-            try:
-                header = jpeg_header(self.data)
-            except InputError as exc:
-                raise SchemaError(f"{where}: corrupt JPEG ({len(self.data)} bytes): {exc}") from None
-            if (header.width, header.height) != (self.width, self.height):
-                raise LimitError("frame_size_mismatch", f"{where}: JPEG header says {header.width}x{header.height}, "
-                                                        f"message says {self.width}x{self.height}")
-            # EXIF orientation is ignored, so the decoded size is the header's
-            flags = cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION
-            bgr = cv2.imdecode(np.frombuffer(self.data, np.uint8), flags)
-            if bgr is None:
-                raise SchemaError(f"{where}: corrupt JPEG ({len(self.data)} bytes)")
-        return np.ascontiguousarray(bgr[:, :, ::-1])
+            return np.ascontiguousarray(bgr[:, :, ::-1])
+        try:
+            header = jpeg_header(self.data)
+        except InputError as exc:
+            raise SchemaError(f"{where}: corrupt JPEG ({len(self.data)} bytes): {exc}") from None
+        if (header.width, header.height) != (self.width, self.height):
+            raise LimitError("frame_size_mismatch", f"{where}: JPEG header says {header.width}x{header.height}, "
+                                                    f"message says {self.width}x{self.height}")
+        try:
+            return decode_jpeg(self.data)
+        except InputError as exc:
+            raise SchemaError(f"{where}: {exc}") from None
 
 
 @dataclass
@@ -437,23 +492,19 @@ class CameraInfo(Message):
         if np.asarray(self.translation).shape != (3,):
             raise SchemaError(f"camera_info.translation: expected 3 numbers, got {np.asarray(self.translation).shape}")
 
-    def to_calibration_dict(self) -> dict[str, Any]:
-        """The mapping of one camera in the calibration-file format (``pdnav_core.geometry.calibration``)."""
-        return {
-            "image_size": [self.width, self.height],
-            "intrinsics": dict(self.intrinsics),
-            "distortion": np.asarray(self.distortion, dtype=float).tolist(),
-            "mount": {"type": self.mount, "rotation": np.asarray(self.rotation).tolist(),
-                      "translation": np.asarray(self.translation).tolist()},
-        }
+    def calibration(self) -> Calibration:
+        """The camera's Calibration; ConfigError naming the camera when it is not a valid one (e.g. a singular
+        rotation or a static camera below the floor)."""
+        return make_calibration(self.width, self.height, {k: self.intrinsics[k] for k in ("fx", "fy", "cx", "cy")},
+                                self.distortion, self.mount, self.rotation, self.translation,
+                                f"camera_info {self.camera}")
 
     @classmethod
-    def from_calibration_dict(cls, camera: str, stamp: float, cal: dict[str, Any]) -> CameraInfo:
-        """Build from one camera's mapping of a calibration file (already validated by geometry)."""
-        mount = cal["mount"]
-        return cls(camera, stamp, int(cal["image_size"][0]), int(cal["image_size"][1]),
-                   {k: float(v) for k, v in cal["intrinsics"].items()}, np.asarray(cal.get("distortion", []), float),
-                   mount["type"], np.asarray(mount["rotation"], float), np.asarray(mount["translation"], float))
+    def from_calibration(cls, camera: str, stamp: float, cal: Calibration) -> CameraInfo:
+        """The message announcing ``cal`` as camera ``camera``."""
+        c = cal.camera
+        return cls(camera, stamp, c.width, c.height, {"fx": c.fx, "fy": c.fy, "cx": c.cx, "cy": c.cy},
+                   c.distortion.copy(), cal.mount, cal.pose.rotation.copy(), cal.pose.translation.copy())
 
 
 @dataclass
@@ -588,6 +639,38 @@ def decode_any(payload: bytes, limits: Limits | None = None) -> Message:
     return cls.from_wire({k: v for k, v in obj.items() if k not in ("v", "type")}, limits=limits)
 
 
+# ---------------------------------------------------------------------------------------- JSON schemas
+JSON_SCHEMA_PREFIX = "pdnav."
+"""Title prefix of the generated JSON schemas (``pdnav.<type>``), also the MCAP schema names."""
+
+
+def fields_schema(cls: type[Message]) -> dict[str, Any]:
+    """The JSON schema of a message's own fields (without the envelope), from their declared kinds and docs."""
+    props: dict[str, Any] = {}
+    for f in cls.wire_fields():
+        prop = f.kind.json()
+        prop["description"] = f.doc + (f" [{f.unit}]" if f.unit else "")
+        props[f.name] = prop
+    return {"type": "object", "title": f"{JSON_SCHEMA_PREFIX}{cls.TYPE}", "description": (cls.__doc__ or "").strip(),
+            "properties": props, "required": [f.name for f in cls.wire_fields() if f.required]}
+
+
+def json_schema(message_type: str) -> dict[str, Any]:
+    """The JSON schema (draft 2020-12) of a wire message type, envelope fields ``v`` and ``type`` included."""
+    cls = MESSAGE_TYPES.get(message_type)
+    if cls is None:
+        raise SchemaError(f"unknown message type {message_type!r}")
+    schema = fields_schema(cls)
+    schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
+    schema["properties"] = {
+        "v": {"const": SCHEMA_VERSION, "description": "schema version"},
+        "type": {"const": message_type, "description": "message type"},
+        **schema["properties"],
+    }
+    schema["required"] = ["v", "type", *schema["required"]]
+    return schema
+
+
 # ----------------------------------------------------------------------------------------------- keys
 @dataclass(frozen=True)
 class Keys:
@@ -645,6 +728,32 @@ class Keys:
 
 
 CAMERA_KINDS = ("frame", "info", "proposals", "detections")
+
+
+@dataclass(frozen=True)
+class KeySpec:
+    """One key expression of the layout, under ``<prefix>/<site>/``: the message type on it (None for a
+    liveliness token), who publishes it, and its QoS."""
+
+    key: str
+    message: str | None
+    publisher: str
+    qos: str
+
+
+KEY_LAYOUT: tuple[KeySpec, ...] = (
+    KeySpec("cam/<camera>/frame", "frame", "ingest", "BLOCK, express; subscribers keep the newest (latest-wins)"),
+    KeySpec("cam/<camera>/info", "camera_info", "ingest (at start and every 1 s)", "reliable"),
+    KeySpec("cam/<camera>/proposals", "proposals", "proposal workers", "BLOCK, express; latest-wins"),
+    KeySpec("cam/<camera>/detections", "detections", "verifier workers", "BLOCK, express"),
+    KeySpec("tracks", "tracks", "tracker (after every fused frame)", "BLOCK, express"),
+    KeySpec("robot/pose", "robot_pose", "the robot (localisation)", "reliable, BLOCK"),
+    KeySpec("robot/goal", "goal", "any client", "reliable, BLOCK"),
+    KeySpec("robot/plan", "plan", "planner (on every replan, re-sent every 1 s)", "reliable, BLOCK"),
+    KeySpec("stats/<service>/<instance>", "service_stats", "every service, every 1 s", "default"),
+    KeySpec("alive/<service>/<instance>", None, "every service while it runs", "liveliness"),
+)
+"""Every key of the layout (``Keys`` builds them), in the order docs/WIRE_SCHEMA.md lists them."""
 
 
 def check_camera_key(keys: Keys, key: str, msg: Any) -> None:

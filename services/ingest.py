@@ -150,7 +150,7 @@ def camera_info(path: str, camera: str, in_file: str | None) -> CameraInfo:
     name = in_file or camera
     if name not in cals:
         raise ConfigError(f"{path}: no camera {name!r} (has {sorted(cals)})")
-    return CameraInfo.from_calibration_dict(camera, time.time(), cals[name].to_dict())
+    return CameraInfo.from_calibration(camera, time.time(), cals[name])
 
 
 def wait_for_services(rt: ServiceRuntime, services: list[str], timeout: float) -> None:

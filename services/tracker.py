@@ -35,7 +35,7 @@ def add_args(p: argparse.ArgumentParser) -> None:
 
 
 def serve(args: argparse.Namespace) -> int:
-    from pdnav_core.geometry.calibration import calibration_from_dict, load_calibrations
+    from pdnav_core.geometry.calibration import load_calibrations
     from pdnav_core.tracking import WorldTracker, WorldTrackerParams
 
     calibrations = load_calibrations(args.calibration) if args.calibration else {}
@@ -55,8 +55,7 @@ def serve(args: argparse.Namespace) -> int:
                     raise LimitError("too_many_cameras", f"{key}: {MAX_CAMERAS} cameras known already, "
                                                          f"calibration of {info.camera!r} refused")
                 rt.log.info("calibration of camera %s received", info.camera)
-            tracker.calibrations[info.camera] = calibration_from_dict(info.to_calibration_dict(),
-                                                                      f"camera_info {info.camera}")
+            tracker.calibrations[info.camera] = info.calibration()
 
     def on_pose(_key: str, payload: bytes) -> None:
         pose["robot"] = RobotPose.decode(payload)

@@ -251,13 +251,11 @@ class ViewerState:
             cam.arrivals.append(time.time())
 
     def on_info(self, key: str, payload: bytes) -> None:
-        from pdnav_core.geometry.calibration import calibration_from_dict
-
         info = CameraInfo.decode(payload)
         check_camera_key(self.keys, key, info)
         if info.camera in self.fixed_calibrations:
             return
-        cal = calibration_from_dict(info.to_calibration_dict(), f"camera_info {info.camera}")
+        cal = info.calibration()
         with self.lock:
             self._camera(info.camera).calibration = cal
 

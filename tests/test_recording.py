@@ -28,8 +28,8 @@ import pytest
 
 from pdnav_core.cli.main import main
 from pdnav_core.recording import (SCHEMA_ENCODING, RecordingError, RecordingReader, RecordingWriter, ReplayClock,
-                                  json_schema, remap_key)
-from pdnav_core.schema import MESSAGE_TYPES, Goal, Plan, SchemaError, Track, Tracks
+                                  remap_key)
+from pdnav_core.schema import MESSAGE_TYPES, Goal, Plan, SchemaError, Track, Tracks, json_schema
 from services.common import open_router
 from services.launch import Launcher
 from services.pipeline import _drain

@@ -10,8 +10,10 @@ import msgpack
 import numpy as np
 import pytest
 
-from pdnav_core.errors import InputError
+from pdnav_core.errors import ConfigError, InputError
 from pdnav_core.schema import (
+    CAMERA_KINDS,
+    KEY_LAYOUT,
     MAX_PAYLOAD_BYTES,
     MESSAGE_TYPES,
     SCHEMA_VERSION,
@@ -153,6 +155,23 @@ def test_bad_fields(msg: dict, needle: str) -> None:
         decode_any(_raw({"v": SCHEMA_VERSION, **msg}))
 
 
+def test_camera_info_carries_a_calibration() -> None:
+    from pdnav_core.geometry.calibration import make_calibration
+
+    cal = make_calibration(64, 48, {"fx": 50.0, "fy": 51.0, "cx": 32.0, "cy": 24.0}, [0.1, 0.0, 0.0, 0.0, 0.0],
+                           "robot", [[0, 0, 1], [-1, 0, 0], [0, -1, 0]], [0.2, 0.0, 1.1])
+    back = CameraInfo.decode(CameraInfo.from_calibration("cam0", 1.0, cal).encode()).calibration()
+    assert back.mount == "robot" and np.array_equal(back.camera.matrix, cal.camera.matrix)
+    assert (back.camera.width, back.camera.height) == (64, 48)
+    assert np.array_equal(back.camera.distortion, cal.camera.distortion)
+    assert np.array_equal(back.pose.rotation, cal.pose.rotation)
+    assert np.array_equal(back.pose.translation, cal.pose.translation)
+    singular = CameraInfo("cam0", 1.0, 64, 48, {"fx": 50.0, "fy": 50.0, "cx": 32.0, "cy": 24.0}, np.zeros(0),
+                          "static", np.zeros((3, 3)), np.array([0.0, 0.0, 2.5]))
+    with pytest.raises(ConfigError, match="camera_info cam0"):
+        CameraInfo.decode(singular.encode()).calibration()
+
+
 def test_keys_layout_and_wrong_key() -> None:
     keys = Keys(site="lab", prefix="pdnav")
     assert keys.cam("c1", "frame") == "pdnav/lab/cam/c1/frame"
@@ -179,3 +198,19 @@ def test_every_field_is_documented() -> None:
         assert f"`{name}`" in text, f"message type {name} not documented"
         for f in fields(cls):
             assert f"| `{f.name}` |" in text, f"{name}.{f.name} not documented in {DOC.name}"
+
+
+def test_committed_doc_is_the_generated_one() -> None:
+    from pdnav_core.schema_doc import DOC_PATH, render
+
+    assert DOC_PATH == DOC
+    assert DOC.read_text(encoding="utf-8") == render(), "docs/WIRE_SCHEMA.md is stale: run python -m pdnav_core.schema_doc"
+
+
+def test_key_layout_matches_the_keys() -> None:
+    keys = Keys()
+    built = {keys.cam("c", kind).replace("/cam/c/", "/cam/<camera>/") for kind in CAMERA_KINDS}
+    built |= {keys.tracks, keys.pose, keys.goal, keys.plan, keys.stats("<service>", "<instance>"),
+              keys.alive("<service>", "<instance>")}
+    assert {f"{keys.root}/{spec.key}" for spec in KEY_LAYOUT} == built
+    assert all(spec.message is None or spec.message in MESSAGE_TYPES for spec in KEY_LAYOUT)

@@ -95,7 +95,7 @@ def test_tracker_refuses_calibrations_past_the_camera_cap_and_keeps_tracking(tmp
 
     from pdnav_core.geometry.calibration import load_calibrations
 
-    real = load_calibrations(DEMO_CALIBRATION)["cam0"].to_dict()
+    real = load_calibrations(DEMO_CALIBRATION)["cam0"]
     with Launcher(tmp_path / "logs", site="bounds") as launcher:
         keys = launcher.keys
         launcher.start("tracker", ["--calibration", str(DEMO_CALIBRATION)])
@@ -108,7 +108,7 @@ def test_tracker_refuses_calibrations_past_the_camera_cap_and_keeps_tracking(tmp
             ServiceStats.decode(s.payload.to_bytes()).errors))
         block = zenoh.CongestionControl.BLOCK
         for i in range(MAX_CAMERAS + 10):
-            fake = CameraInfo.from_calibration_dict(f"fake{i}", time.time(), real)
+            fake = CameraInfo.from_calibration(f"fake{i}", time.time(), real)
             launcher.session.put(keys.cam(f"fake{i}", "info"), fake.encode(), congestion_control=block)
         t0 = time.time()
         pub = launcher.session.declare_publisher(keys.cam("cam0", "detections"), congestion_control=block)

@@ -95,7 +95,7 @@ def test_track_ids_are_placed_at_the_feet_with_the_camera_info():
     people = [Track(4, *feet.xy[0], 0.0, 0.0, np.eye(2)), Track(5, -100.0, 0.0, 0.0, 0.0, np.eye(2))]
     state.on_tracks(KEYS.tracks, Tracks(100.0, "cam0", 0, people).encode())
     assert state.snapshot()["cameras"][0]["labels"] == []  # no calibration yet
-    info = CameraInfo.from_calibration_dict("cam0", 1.0, cal.to_dict())
+    info = CameraInfo.from_calibration("cam0", 1.0, cal)
     state.on_info(KEYS.cam("cam0", "info"), info.encode())
     (label,) = state.snapshot()["cameras"][0]["labels"]  # track 5 is out of the picture
     assert label["id"] == 4

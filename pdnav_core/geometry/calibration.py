@@ -91,26 +91,36 @@ def _numbers(value: Any, shape: tuple[int, ...], where: str) -> np.ndarray:
     return arr
 
 
+def make_calibration(width: int, height: int, intrinsics: dict[str, float], distortion: Any, mount: str,
+                     rotation: Any, translation: Any, where: str = "camera") -> Calibration:
+    """Build and validate one camera's Calibration from its parts (the fields of a file entry or of a
+    ``camera_info`` message); ConfigError naming ``where`` and the field."""
+    if mount not in MOUNT_TYPES:
+        raise ConfigError(f"{where}.mount.type: must be one of {MOUNT_TYPES}, got {mount!r}")
+    dist = _numbers(distortion, (), f"{where}.distortion").reshape(-1)
+    rot = _numbers(rotation, (3, 3), f"{where}.mount.rotation")
+    trans = _numbers(translation, (3,), f"{where}.mount.translation")
+    try:
+        camera = CameraModel(width=int(width), height=int(height), distortion=dist, **intrinsics)
+        pose = RigidTransform(rot, trans)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from exc
+    if mount == "static" and pose.translation[2] <= 0:
+        raise ConfigError(f"{where}.mount.translation: a static camera must be above the floor (z > 0), got z = {trans[2]}")
+    return Calibration(camera=camera, mount=mount, pose=pose)
+
+
 def calibration_from_dict(data: Any, where: str = "camera") -> Calibration:
     """Build and validate one camera's Calibration from its mapping (see the module docstring)."""
     size = _numbers(_field(data, "image_size", where), (2,), f"{where}.image_size")
     intr = _field(data, "intrinsics", where)
     k = {n: float(_numbers(_field(intr, n, f"{where}.intrinsics"), (), f"{where}.intrinsics.{n}")) for n in ("fx", "fy", "cx", "cy")}
-    dist = _numbers(data.get("distortion", []) if isinstance(data, dict) else [], (), f"{where}.distortion").reshape(-1)
+    dist = data.get("distortion", []) if isinstance(data, dict) else []
     mount = _field(data, "mount", where)
     kind = _field(mount, "type", f"{where}.mount")
-    if kind not in MOUNT_TYPES:
-        raise ConfigError(f"{where}.mount.type: must be one of {MOUNT_TYPES}, got {kind!r}")
-    rot = _numbers(_field(mount, "rotation", f"{where}.mount"), (3, 3), f"{where}.mount.rotation")
-    trans = _numbers(_field(mount, "translation", f"{where}.mount"), (3,), f"{where}.mount.translation")
-    try:
-        camera = CameraModel(width=int(size[0]), height=int(size[1]), distortion=dist, **k)
-        pose = RigidTransform(rot, trans)
-    except ConfigError as exc:
-        raise ConfigError(f"{where}: {exc}") from exc
-    if kind == "static" and pose.translation[2] <= 0:
-        raise ConfigError(f"{where}.mount.translation: a static camera must be above the floor (z > 0), got z = {trans[2]}")
-    return Calibration(camera=camera, mount=kind, pose=pose)
+    rot = _field(mount, "rotation", f"{where}.mount")
+    trans = _field(mount, "translation", f"{where}.mount")
+    return make_calibration(int(size[0]), int(size[1]), k, dist, kind, rot, trans, where)
 
 
 def calibrations_from_dict(data: Any, where: str = "calibration") -> dict[str, Calibration]:

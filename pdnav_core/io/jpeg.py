@@ -1,4 +1,5 @@
-"""A JPEG's size from its header, read without decoding: a frame's pixel count can be checked before any work.
+"""JPEG encoding and decoding of RGB images, and a JPEG's size read from its header without decoding, so a
+frame's pixel count can be checked before any work.
 
 The header is a chain of segments, each ``0xFF <marker>`` then (for most markers) a 2-byte big-endian length
 that counts itself. The first start-of-frame segment (SOF0..SOF15, except DHT, JPG and DAC, which share the
@@ -9,6 +10,9 @@ so the cost depends only on the header's length, not on the image.
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+import cv2
+import numpy as np
 
 from pdnav_core.errors import InputError
 
@@ -62,3 +66,21 @@ def _frame_header(sof: bytes) -> JpegHeader:
         raise InputError(f"JPEG frame header gives size {width}x{height} with {components} components "
                          "(a height set later by a DNL marker is not supported)")
     return JpegHeader(width, height, components)
+
+
+def encode_jpeg(rgb: np.ndarray, quality: int = 90) -> bytes:
+    """JFIF bytes of an RGB uint8 ``H x W x 3`` image at ``quality`` (1-100); InputError when OpenCV fails."""
+    bgr = np.ascontiguousarray(rgb[:, :, ::-1])
+    ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise InputError("JPEG encoding failed")
+    return buf.tobytes()
+
+
+def decode_jpeg(data: bytes) -> np.ndarray:
+    """The RGB uint8 ``H x W x 3`` image of JPEG bytes, EXIF orientation ignored (so it has the header's size);
+    InputError when the bytes do not decode."""
+    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
+    if bgr is None:
+        raise InputError(f"corrupt JPEG ({len(data)} bytes)")
+    return np.ascontiguousarray(bgr[:, :, ::-1])
