@@ -1,14 +1,12 @@
 """Parameter presets for MOTChallenge-style image-plane benchmarks.
 
 Tuned on TUD-Stadtmitte and TUD-Campus (25 fps, 640x480) with detections of the toolbox ACF model
-(``AcfInriaDetector.mat``); the MOTA/IDF1 surface is flat around these values (accel 0.05-0.15,
-coast 4-7 frames, centre noise 0.03-0.04 h). The confirmation window was then widened from 3 to 4
-frames (3 hits in 4), which tolerates one missed detection of a new person: it keeps the toolbox
-figures and helps the project's own, less sensitive ACF model; so does refusing to start a track on a
-box that overlaps a confirmed track by IoU > 0.5 (a second, mis-scaled box on a tracked person).
-``min_score`` depends on the detector's score scale (ACF units here). With the project's own detections
-(ACF + verifier) TUD-Campus MOTA falls off a cliff above 30 (sweep 20/25/30/35/40: 62.4/68.2/64.9/56.0/43.5;
-TUD-Stadtmitte 74.2/77.9/77.3/77.9/73.6), so 30, chosen on these same sequences.
+(``AcfInriaDetector.mat``), where the MOTA/IDF1 surface is flat around these values. A confirmation window of
+4 frames (3 hits in 4) tolerates one missed detection of a new person, which helps the project's own, less
+sensitive ACF model; so does refusing to start a track on a box that overlaps a confirmed track by IoU > 0.5 (a
+second, mis-scaled box on a tracked person). ``min_score`` depends on the detector's score scale (ACF units
+here): 30, chosen on these same sequences with the project's own detections (ACF + verifier), above which
+TUD-Campus MOTA falls steeply. The sweeps, with the commands that repeat them: ``results/tracker_presets.json``.
 """
 
 from __future__ import annotations

@@ -7,12 +7,12 @@ Windows reaching outside the image are filled by replicating the border pixels (
 ..., 'replicate')`` does when it samples training windows), so the network never sees a black frame edge.
 
 Resampling, and why: a window several times larger than 64 px must be low-pass filtered before it is sampled, or
-thin structures alias. A single ``cv2.resize(INTER_AREA)`` per crop does that, but costs up to 0.5 ms for a 380-px
-window (non-integer factors take OpenCV's slow general path). Instead the frame is halved, with exact 2:1 box
-averages, as often per axis as the windows need (both axes: ``INTER_AREA`` at factor 2, its fast path; rows
-only: the mean of row pairs), each level built once per frame; each window is then read from the level where its
-factor is in [1, 2) with one bilinear ``warpAffine`` (border replication built in), which still touches every
-source pixel. Measured by ``pdnav bench verifier``: 0.65 ms instead of 3.0 ms for 20 random windows.
+thin structures alias. A single ``cv2.resize(INTER_AREA)`` per crop does that, but slowly: non-integer factors
+take OpenCV's general path. Instead the frame is halved, with exact 2:1 box averages, as often per axis as the
+windows need (both axes: ``INTER_AREA`` at factor 2, its fast path; rows only: the mean of row pairs), each level
+built once per frame; each window is then read from the level where its factor is in [1, 2) with one bilinear
+``warpAffine`` (border replication built in), which still touches every source pixel. ``pdnav bench verifier``
+times both in the same call (:func:`pdnav_core.bench.verifier.bench_crops`; figures in ``results/verifier.json``).
 """
 
 from __future__ import annotations

@@ -1,10 +1,10 @@
 """Fast CPU inference for a trained verifier: its network exported to ONNX and quantised to int8.
 
-Why: at 20 proposals the frozen TorchScript graph and ONNX Runtime's float32 kernels both took about 11 ms on two
-cores of this machine, over the 10 ms budget; ONNX Runtime's int8 kernels (AVX-512 VNNI here) take about half
-(``pdnav bench verifier --backend int8|torch``; figures in the README). Quantisation is static (activation ranges
-calibrated once on training crops, per-channel weights), so the file is self-contained and needs no data at run
-time. Operator format (QLinearConv etc.) rather than QDQ: the same results, 4.5 against 6.9 ms for 20 crops here.
+Why: the int8 kernels of ONNX Runtime keep the verifier within its per-frame budget on a CPU where the frozen
+TorchScript graph and the float32 kernels do not (``pdnav bench verifier --backend int8|torch`` times both; the
+figures are in ``results/verifier.json`` and the README). Quantisation is static (activation ranges calibrated
+once on training crops, per-channel weights), so the file is self-contained and needs no data at run time.
+Operator format (QLinearConv etc.) rather than QDQ: the same logits, and faster.
 
 The ``.int8.onnx`` file lives next to its ``.pt`` weights and records a digest of the weights it was made from;
 a file whose digest does not match its weights is stale and is not used.

@@ -13,8 +13,8 @@ the cap bounds the network's activation memory whatever the number of proposals)
 
 * ``int8``: the weights' ``.int8.onnx`` export in ONNX Runtime (:mod:`pdnav_core.verifier.runtime`), the fastest;
 * ``torch``: the network traced with TorchScript and frozen (``torch.jit.freeze`` folds batch-norm into the
-  convolutions), channels-last, executed without the profiling executor (see :meth:`Verifier.logits`); measured
-  about 2x faster than eager PyTorch.
+  convolutions), channels-last, executed without the profiling executor (see :meth:`Verifier.logits`); faster
+  than eager PyTorch (``pdnav bench verifier --no-compile`` times that).
 
 ``load_verifier(backend="auto")`` takes ``int8`` when a matching export sits next to the weights, else ``torch``.
 """
