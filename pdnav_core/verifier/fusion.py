@@ -10,19 +10,19 @@ proposal the CNN is unsure about (logit 0) keeps its ACF score, and a confident 
 pedestrian above false positives with higher ACF scores, or sink a false positive.
 
 Fitting: the labelled proposals available off the test sequences are few (tens) and often separable by the ACF
-score alone, where a maximum-likelihood fit diverges and its CNN weight is arbitrary (it swung between -0.7 and
-+22 across retrains). So the fit uses the weakly informative prior of Gelman et al. (2008, "A weakly informative
-default prior distribution for logistic and other regression models"), in its Gaussian form: each coefficient of
-an input scaled to standard deviation 0.5 has prior N(0, 2.5^2), the intercept N(0, 10^2). And the CNN term is kept
-only if it lowers the leave-one-out log-loss against the ACF-only model (``cnn_weight = 0``): with no evidence that
-the CNN helps on held-out proposals, the fused score is the ACF score.
+score alone, where a maximum-likelihood fit diverges and its CNN weight is arbitrary (sign and size change from
+one retrain to the next). So the fit uses the weakly informative prior of Gelman et al. (2008, "A weakly
+informative default prior distribution for logistic and other regression models"), in its Gaussian form: each
+coefficient of an input scaled to standard deviation 0.5 has prior N(0, 2.5^2), the intercept N(0, 10^2). And the
+CNN term is kept only if it lowers the leave-one-out log-loss against the ACF-only model (``cnn_weight = 0``): with
+no evidence that the CNN helps on held-out proposals, the fused score is the ACF score.
 
 Two forms. *two-sided* (``acf + w * logit``) can lift a low-scoring pedestrian the CNN is sure of. *veto*
 (``acf + w * min(logit, 0)``) is the paper's verifier made soft: the CNN can only sink proposals it rejects, and
 the ACF ranking among the rest is kept. The shipped weights use the veto form: on TUD the CNN's logit separates
-well-placed from badly placed boxes on people poorly (ROC AUC 0.67 / 0.78 against 0.98 / 0.93 for the ACF score,
-``pdnav eval verifier --sequence SEQ``), and the two-sided rule lifted badly placed boxes there (measured in the
-README; a choice made after seeing those test figures, stated as such).
+well-placed from badly placed boxes on people worse than the ACF score does (``pdnav eval verifier --sequence
+SEQ``), and the two-sided rule lifted badly placed boxes there (figures in the README, "CNN verifier"; a choice
+made after seeing those test figures, stated as such).
 """
 
 from __future__ import annotations
