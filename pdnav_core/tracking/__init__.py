@@ -25,7 +25,7 @@ Image plane (pixels, e.g. MOTChallenge; ``presets.mot_image_params()`` is tuned 
 
 from pdnav_core.tracking.image import ImageTracker
 from pdnav_core.tracking.params import ImageTrackerParams, TrackerParams, WorldTrackerParams
-from pdnav_core.tracking.track import Track
+from pdnav_core.tracking.track import TrackEstimate
 from pdnav_core.tracking.world import WorldTracker
 
-__all__ = ["ImageTracker", "ImageTrackerParams", "Track", "TrackerParams", "WorldTracker", "WorldTrackerParams"]
+__all__ = ["ImageTracker", "ImageTrackerParams", "TrackEstimate", "TrackerParams", "WorldTracker", "WorldTrackerParams"]

@@ -13,7 +13,7 @@ import numpy as np
 from pdnav_core.tracking.association import box_iou
 from pdnav_core.tracking.kalman import max_eig2
 from pdnav_core.tracking.params import ImageTrackerParams
-from pdnav_core.tracking.track import Track, TrackState
+from pdnav_core.tracking.track import TrackEstimate, TrackState
 from pdnav_core.tracking.trackset import TrackSet
 from pdnav_core.tracking.validation import clean_boxes, reject
 
@@ -100,7 +100,7 @@ class ImageTracker:
         z, r = self._measurements(boxes)
         return self._set.step(stamp, z, r, boxes, self.camera_id)
 
-    def tracks(self, confirmed_only: bool = True) -> list[Track]:
+    def tracks(self, confirmed_only: bool = True) -> list[TrackEstimate]:
         """The current tracks with their estimated boxes ``(x, y, w, h)``."""
         if self._last is None:
             return []

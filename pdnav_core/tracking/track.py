@@ -1,4 +1,8 @@
-"""Tracks: the public read-only ``Track`` snapshot and the mutable per-track filter state."""
+"""Tracks: the read-only ``TrackEstimate`` the trackers return and the mutable per-track filter state.
+
+The wire type of a tracked person (what the tracker publishes and the planner and viewer read) is
+``pdnav_core.schema.Track``; a ``TrackEstimate`` also holds what only the trackers' callers need (life cycle,
+last box, image-plane box)."""
 
 from __future__ import annotations
 
@@ -10,8 +14,8 @@ from filterpy.kalman import KalmanFilter
 
 
 @dataclass(frozen=True)
-class Track:
-    """One tracked person at time ``stamp`` (s).
+class TrackEstimate:
+    """One tracked person as a tracker estimates it at time ``stamp`` (s).
 
     World tracker: ``x, y`` floor position (m), ``vx, vy`` (m/s), ``cov`` the 2x2 position covariance (m²).
     Image tracker: the same in pixels of the box centre, and ``box`` the estimated box ``(x, y, w, h)``.

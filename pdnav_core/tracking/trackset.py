@@ -13,7 +13,7 @@ import numpy as np
 from pdnav_core.tracking.association import mahalanobis, nearest_neighbour, nn_jpda
 from pdnav_core.tracking.kalman import cv_process_noise, cv_transition, new_cv_filter
 from pdnav_core.tracking.params import TrackerParams
-from pdnav_core.tracking.track import Track, TrackState
+from pdnav_core.tracking.track import TrackEstimate, TrackState
 
 ExpectedFn = Callable[[np.ndarray], np.ndarray]
 """Given predicted positions (T, 2), which tracks the sensor should have seen (T,) bool."""
@@ -150,11 +150,11 @@ class TrackSet:
         q = cv_process_noise(self.dim, dt, self.accel_var(t))
         return f @ t.kf.x, f @ t.kf.P @ f.T + q
 
-    def snapshot(self, t: TrackState, stamp: float, box: np.ndarray | None = None) -> Track:
-        """The public ``Track`` of ``t`` at ``stamp``."""
+    def snapshot(self, t: TrackState, stamp: float, box: np.ndarray | None = None) -> TrackEstimate:
+        """The ``TrackEstimate`` of ``t`` at ``stamp``."""
         x, p = self.predicted(t, stamp)
         d = self.dim
-        return Track(
+        return TrackEstimate(
             id=t.id,
             confirmed=t.confirmed,
             stamp=max(stamp, t.stamp),

@@ -34,7 +34,7 @@ from pdnav_core.errors import PdnavError
 from pdnav_core.tracking.clock import CameraClock
 from pdnav_core.tracking.kalman import max_eig2
 from pdnav_core.tracking.params import WorldTrackerParams
-from pdnav_core.tracking.track import Track, TrackState
+from pdnav_core.tracking.track import TrackEstimate, TrackState
 from pdnav_core.tracking.trackset import TrackSet
 from pdnav_core.tracking.validation import clean_boxes, reject
 
@@ -200,7 +200,7 @@ class WorldTracker:
         """Fuse everything still in the reorder buffer (end of a recording)."""
         self._release(np.inf)
 
-    def tracks_at(self, stamp_s: float, confirmed_only: bool = False) -> list[Track]:
+    def tracks_at(self, stamp_s: float, confirmed_only: bool = False) -> list[TrackEstimate]:
         """The tracks extrapolated to ``stamp_s`` (s); first fuses buffered messages older than the reorder window."""
         self._release(float(stamp_s) - self.params.reorder_window_s)
         return [self._set.snapshot(t, float(stamp_s)) for t in self._set.tracks if t.confirmed or not confirmed_only]
