@@ -381,135 +381,61 @@ def grad_hist_planes(mag: np.ndarray, orient: np.ndarray, bin_size: int, n_orien
     return hist
 
 
-# ------------------------------------------------------------------------------------------------ LDCF
-
-@intrinsic
-def _fma32(typingctx, a, b, c):  # pragma: no cover - compiled into the kernels
-    """``fmaf(a, b, c)``: LLVM's ``llvm.fma.f32``, one rounding (an FMA instruction where the CPU has one)."""
-    sig = types.float32(types.float32, types.float32, types.float32)
-
-    def codegen(context, builder, signature, args):
-        return builder.fma(*args)
-
-    return sig, codegen
-
-
-@numba.njit(**_JIT)
-def _ldcf_conv_kernel(level, kernels, out):  # pragma: no cover - jitted
-    """conv2(·, K, 'same') of every channel with every bank: ``kernels`` (n_filters, C, kw, kw) float32 ->
-    ``out`` (n_filters*C, h, w); per output, fused terms in the reference's order (source column ascending,
-    then source row descending), vectorised across the output row, five source rows per pass over it. The
-    level is zero-padded, so terms outside it add ``K*0`` (no change to the sum's bits)."""
-    n_chn, h, w = level.shape
-    n_f, _, kw, _ = kernels.shape
-    o = kw // 2
-    xp = np.zeros((h + 2 * o, w + 2 * o), np.float32)
-    for c in range(n_chn):
-        for r in range(h):
-            xp[o + r, o:o + w] = level[c, r]
-        for f in range(n_f):
-            k = kernels[f, c]
-            for r in range(h):
-                acc = out[f * n_chn + c, r]
-                acc[:] = 0.0
-                for v in range(kw - 1, -1, -1):
-                    c0 = 2 * o - v
-                    u = 0
-                    while u + 5 <= kw:
-                        k0, k1, k2, k3, k4 = k[u, v], k[u + 1, v], k[u + 2, v], k[u + 3, v], k[u + 4, v]
-                        top = r + 2 * o - u
-                        s0, s1, s2 = xp[top, c0:c0 + w], xp[top - 1, c0:c0 + w], xp[top - 2, c0:c0 + w]
-                        s3, s4 = xp[top - 3, c0:c0 + w], xp[top - 4, c0:c0 + w]
-                        for s in range(w):
-                            a = _fma32(k0, s0[s], acc[s])
-                            a = _fma32(k1, s1[s], a)
-                            a = _fma32(k2, s2[s], a)
-                            a = _fma32(k3, s3[s], a)
-                            acc[s] = _fma32(k4, s4[s], a)
-                        u += 5
-                    while u < kw:
-                        kk = k[u, v]
-                        src = xp[r + 2 * o - u, c0:c0 + w]
-                        for s in range(w):
-                            acc[s] = _fma32(kk, src[s], acc[s])
-                        u += 1
-    return out
-
-
-_SCRATCH = threading.local()
-
-
-def _scratch(n: int) -> np.ndarray:
-    """A float32 buffer of ``n`` elements, reused by the calling thread (a fresh array of tens of MB costs a page
-    fault per 4 KiB at first touch, in every call)."""
-    buf = getattr(_SCRATCH, "buf", None)
-    if buf is None or buf.size < n:
-        buf = np.empty(n, np.float32)
-        _SCRATCH.buf = buf
-    return buf[:n]
-
-
-def ldcf_planes(level: np.ndarray, filters: np.ndarray) -> np.ndarray:
-    """Fast :func:`pdnav_core.acf.ldcf.ldcf_planes`: filtered ``(C*n, h, w)`` (in a reused buffer), then halved
-    with imResample into a new array."""
-    from pdnav_core.acf.ldcf import halved_size
-
-    kernels = np.ascontiguousarray(np.transpose(filters, (3, 2, 0, 1)), dtype=np.float32)
-    n_out, (h, w) = kernels.shape[0] * kernels.shape[1], level.shape[1:]
-    out = _scratch(n_out * h * w).reshape(n_out, h, w)
-    _ldcf_conv_kernel(np.ascontiguousarray(level, dtype=np.float32), kernels, out)
-    return resample_planes(out, *halved_size(h, w), 1.0)
-
-
 # ------------------------------------------------------------------------------------------------ resampling
 
 _MODE_SUM, _MODE_DOWN, _MODE_DOWN_ACC, _MODE_UP = 0, 1, 2, 3
 
 
 @numba.njit(**_JIT)
+def _resample_row(row, dst, mode, m, src, wts, cnt, border):  # pragma: no cover - jitted
+    """Column pass of one row (``row`` -> ``dst``): integer-ratio sums, weighted left-to-right tap sums, or
+    bilinear upsampling."""
+    wa, wb = row.shape[0], dst.shape[0]
+    one = np.float32(1.0)
+    if mode == _MODE_SUM and m == 2:
+        for xb in range(wb):
+            dst[xb] = row[2 * xb] + row[2 * xb + 1]
+    elif mode == _MODE_SUM and m == 4:
+        for xb in range(wb):
+            dst[xb] = ((row[4 * xb] + row[4 * xb + 1]) + row[4 * xb + 2]) + row[4 * xb + 3]
+    elif mode == _MODE_SUM:
+        for xb in range(wb):
+            acc = row[m * xb] + row[m * xb + 1]
+            for k in range(2, m):
+                acc = acc + row[m * xb + k]
+            dst[xb] = acc
+    elif mode == _MODE_DOWN and m == 3:
+        # at most 3 taps per output: missing taps have weight 0 and add +0, which leaves the sum's
+        # bits unchanged (channel values are finite and never -0); this form is branch-free
+        for xb in range(wb):
+            s0 = src[xb, 0]
+            s1 = min(s0 + 1, wa - 1)
+            s2 = min(s0 + 2, wa - 1)
+            dst[xb] = (row[s0] * wts[xb, 0] + row[s1] * wts[xb, 1]) + row[s2] * wts[xb, 2]
+    elif mode == _MODE_DOWN:
+        for xb in range(wb):
+            acc = row[src[xb, 0]] * wts[xb, 0]
+            for k in range(1, cnt[xb]):
+                acc = acc + row[src[xb, k]] * wts[xb, k]
+            dst[xb] = acc
+    else:
+        for xb in range(wb):
+            xa = src[xb, 0]
+            if border[xb]:
+                dst[xb] = row[xa]
+            else:
+                wt = wts[xb, 0]
+                dst[xb] = row[xa] * wt + row[xa + 1] * (one - wt)
+
+
+@numba.njit(**_JIT)
 def _resample_cols(a, wb, mode, m, src, wts, cnt, border):  # pragma: no cover - jitted
-    """Column pass (A -> C): integer-ratio sums, weighted left-to-right tap sums, or bilinear upsampling."""
+    """Column pass (A -> C) of every row of every plane."""
     nc, ha, wa = a.shape
     out = np.empty((nc, ha, wb), np.float32)
-    one = np.float32(1.0)
     for ch in range(nc):
         for y in range(ha):
-            row = a[ch, y]
-            dst = out[ch, y]
-            if mode == _MODE_SUM and m == 2:
-                for xb in range(wb):
-                    dst[xb] = row[2 * xb] + row[2 * xb + 1]
-            elif mode == _MODE_SUM and m == 4:
-                for xb in range(wb):
-                    dst[xb] = ((row[4 * xb] + row[4 * xb + 1]) + row[4 * xb + 2]) + row[4 * xb + 3]
-            elif mode == _MODE_SUM:
-                for xb in range(wb):
-                    acc = row[m * xb] + row[m * xb + 1]
-                    for k in range(2, m):
-                        acc = acc + row[m * xb + k]
-                    dst[xb] = acc
-            elif mode == _MODE_DOWN and m == 3:
-                # at most 3 taps per output: missing taps have weight 0 and add +0, which leaves the sum's
-                # bits unchanged (channel values are finite and never -0); this form is branch-free
-                for xb in range(wb):
-                    s0 = src[xb, 0]
-                    s1 = min(s0 + 1, wa - 1)
-                    s2 = min(s0 + 2, wa - 1)
-                    dst[xb] = (row[s0] * wts[xb, 0] + row[s1] * wts[xb, 1]) + row[s2] * wts[xb, 2]
-            elif mode == _MODE_DOWN:
-                for xb in range(wb):
-                    acc = row[src[xb, 0]] * wts[xb, 0]
-                    for k in range(1, cnt[xb]):
-                        acc = acc + row[src[xb, k]] * wts[xb, k]
-                    dst[xb] = acc
-            else:
-                for xb in range(wb):
-                    xa = src[xb, 0]
-                    if border[xb]:
-                        dst[xb] = row[xa]
-                    else:
-                        wt = wts[xb, 0]
-                        dst[xb] = row[xa] * wt + row[xa + 1] * (one - wt)
+            _resample_row(a[ch, y], out[ch, y], mode, m, src, wts, cnt, border)
     return out
 
 
@@ -599,6 +525,34 @@ def _tap_table(na: int, nb: int, pad: int):
 _NO_I, _NO_F, _NO_B = np.zeros((1, 4), np.int64), np.zeros((1, 4), np.float32), np.zeros(1, bool)
 
 
+def _column_plan(wa: int, wb: int) -> tuple:
+    """``(mode, m, src, wts, cnt, border)`` of the column pass from ``wa`` to ``wb`` columns."""
+    col_m = next((m for m in (2, 3, 4) if wa == m * wb), 0)
+    if col_m:
+        return _MODE_SUM, col_m, _NO_I, _NO_F, _NO_I[0], _NO_B
+    mode, src, wts, counts, border, bd = _tap_table(wa, wb, 0)
+    return mode, 3 if mode == _MODE_DOWN and bd <= 3 else 0, src, wts, counts, border
+
+
+def _row_norms(nrm: float | np.ndarray, n_planes: int, wa: int, wb: int) -> np.ndarray:
+    """Per-plane row-pass factor ``r``: nrm, divided by the exact column ratio (2/3/4) and by float(1+1e-6)."""
+    rs = np.broadcast_to(np.asarray(nrm, np.float64), (n_planes,)).astype(np.float32)
+    for m in (2, 3, 4):
+        if wa == m * wb:
+            rs = rs / _F(m)
+    return rs / RESAMPLE_EPS
+
+
+def _rows_pass(cm: np.ndarray, hb: int, rs: np.ndarray) -> np.ndarray:
+    """Row pass (C -> B) of ``(planes, ha, wb)`` column-pass output to ``hb`` rows."""
+    ha = cm.shape[1]
+    row_m = next((m for m in (2, 3, 4) if ha == m * hb), 0)
+    if row_m:
+        return _resample_rows(cm, hb, _MODE_SUM, row_m, _NO_I, _NO_F, _NO_I[0], _NO_B, rs, 0)
+    mode, src, wts, counts, border, bd = _tap_table(ha, hb, 4)
+    return _resample_rows(cm, hb, mode, 0, src, wts, counts, border, rs, bd)
+
+
 def resample_planes(a: np.ndarray, hb: int, wb: int, nrm: float | np.ndarray = 1.0) -> np.ndarray:
     """Fast :func:`pdnav_core.acf.resample.resample_planes` on ``(..., ha, wa)`` float32 planes.
 
@@ -607,25 +561,94 @@ def resample_planes(a: np.ndarray, hb: int, wb: int, nrm: float | np.ndarray = 1
     """
     shape = a.shape
     a3 = np.ascontiguousarray(a.reshape((-1,) + shape[-2:]), dtype=np.float32)
-    ha, wa = shape[-2:]
-    rs = np.broadcast_to(np.asarray(nrm, np.float64), (a3.shape[0],)).astype(np.float32)
-    for m in (2, 3, 4):
-        if wa == m * wb:
-            rs = rs / _F(m)
-    rs = rs / RESAMPLE_EPS
-    col_m = next((m for m in (2, 3, 4) if wa == m * wb), 0)
-    if col_m:
-        cm = _resample_cols(a3, wb, _MODE_SUM, col_m, _NO_I, _NO_F, _NO_I[0], _NO_B)
-    else:
-        mode, src, wts, counts, border, bd = _tap_table(wa, wb, 0)
-        cm = _resample_cols(a3, wb, mode, 3 if mode == _MODE_DOWN and bd <= 3 else 0, src, wts, counts, border)
-    row_m = next((m for m in (2, 3, 4) if ha == m * hb), 0)
-    if row_m:
-        out = _resample_rows(cm, hb, _MODE_SUM, row_m, _NO_I, _NO_F, _NO_I[0], _NO_B, rs, 0)
-    else:
-        mode, src, wts, counts, border, bd = _tap_table(ha, hb, 4)
-        out = _resample_rows(cm, hb, mode, 0, src, wts, counts, border, rs, bd)
+    wa = shape[-1]
+    cm = _resample_cols(a3, wb, *_column_plan(wa, wb))
+    out = _rows_pass(cm, hb, _row_norms(nrm, a3.shape[0], wa, wb))
     return out.reshape(shape[:-2] + (hb, wb))
+
+
+# ------------------------------------------------------------------------------------------------ LDCF
+
+@intrinsic
+def _fma32(typingctx, a, b, c):  # pragma: no cover - compiled into the kernels
+    """``fmaf(a, b, c)``: LLVM's ``llvm.fma.f32``, one rounding (an FMA instruction where the CPU has one)."""
+    sig = types.float32(types.float32, types.float32, types.float32)
+
+    def codegen(context, builder, signature, args):
+        return builder.fma(*args)
+
+    return sig, codegen
+
+
+@numba.njit(**_JIT)
+def _ldcf_conv_kernel(level, kernels, out, mode, m, src, wts, cnt, border):  # pragma: no cover - jitted
+    """conv2(·, K, 'same') of every channel with every bank (``kernels`` (n_filters, C, kw, kw) float32), each
+    output row then column-resampled (imResample's first pass) into ``out`` (n_filters*C, h, wb).
+
+    Per output value, fused terms in the reference's order (source column ascending, then source row
+    descending), vectorised across the output row, five source rows per pass over it. The level is
+    zero-padded, so terms outside it add ``K*0`` (no change to the sum's bits)."""
+    n_chn, h, w = level.shape
+    n_f, _, kw, _ = kernels.shape
+    o = kw // 2
+    xp = np.zeros((h + 2 * o, w + 2 * o), np.float32)
+    acc = np.empty(w, np.float32)
+    for c in range(n_chn):
+        for r in range(h):
+            xp[o + r, o:o + w] = level[c, r]
+        for f in range(n_f):
+            k = kernels[f, c]
+            for r in range(h):
+                acc[:] = 0.0
+                for v in range(kw - 1, -1, -1):
+                    c0 = 2 * o - v
+                    u = 0
+                    while u + 5 <= kw:
+                        k0, k1, k2, k3, k4 = k[u, v], k[u + 1, v], k[u + 2, v], k[u + 3, v], k[u + 4, v]
+                        top = r + 2 * o - u
+                        s0, s1, s2 = xp[top, c0:c0 + w], xp[top - 1, c0:c0 + w], xp[top - 2, c0:c0 + w]
+                        s3, s4 = xp[top - 3, c0:c0 + w], xp[top - 4, c0:c0 + w]
+                        for s in range(w):
+                            a = _fma32(k0, s0[s], acc[s])
+                            a = _fma32(k1, s1[s], a)
+                            a = _fma32(k2, s2[s], a)
+                            a = _fma32(k3, s3[s], a)
+                            acc[s] = _fma32(k4, s4[s], a)
+                        u += 5
+                    while u < kw:
+                        kk = k[u, v]
+                        row = xp[r + 2 * o - u, c0:c0 + w]
+                        for s in range(w):
+                            acc[s] = _fma32(kk, row[s], acc[s])
+                        u += 1
+                _resample_row(acc, out[f * n_chn + c, r], mode, m, src, wts, cnt, border)
+    return out
+
+
+_SCRATCH = threading.local()
+
+
+def _scratch(n: int) -> np.ndarray:
+    """A float32 buffer of ``n`` elements, reused by the calling thread (a fresh array of tens of MB costs a page
+    fault per 4 KiB at first touch, in every call)."""
+    buf = getattr(_SCRATCH, "buf", None)
+    if buf is None or buf.size < n:
+        buf = np.empty(n, np.float32)
+        _SCRATCH.buf = buf
+    return buf[:n]
+
+
+def ldcf_planes(level: np.ndarray, filters: np.ndarray) -> np.ndarray:
+    """Fast :func:`pdnav_core.acf.ldcf.ldcf_planes`: filtered and column-halved ``(C*n, h, w/2)`` in a reused
+    buffer, then the row pass of imResample into a new array."""
+    from pdnav_core.acf.ldcf import halved_size
+
+    kernels = np.ascontiguousarray(np.transpose(filters, (3, 2, 0, 1)), dtype=np.float32)
+    n_out, (h, w) = kernels.shape[0] * kernels.shape[1], level.shape[1:]
+    hb, wb = halved_size(h, w)
+    cm = _scratch(n_out * h * wb).reshape(n_out, h, wb)
+    _ldcf_conv_kernel(np.ascontiguousarray(level, dtype=np.float32), kernels, cm, *_column_plan(w, wb))
+    return _rows_pass(cm, hb, _row_norms(1.0, n_out, w, wb))
 
 
 # ------------------------------------------------------------------------------------------------ pyramid level
