@@ -1,6 +1,9 @@
 """What every pdnav service shares: Zenoh configuration and session, the key layout, stats, liveliness,
 frame consumers (latest-wins) and control consumers (reliable), error counting, graceful stop.
 
+A service's liveliness token (``alive/<service>/<instance>``) is declared when it starts running, after it
+declared every consumer: once a client sees it alive, a message it publishes is received.
+
 Zenoh configuration, lowest to highest precedence:
   1. a JSON5 file: ``--zenoh-config PATH`` or the ``ZENOH_CONFIG`` environment variable;
   2. the environment: ``PDNAV_ZENOH_MODE`` (peer|client|router), ``PDNAV_ZENOH_CONNECT`` and
@@ -22,9 +25,8 @@ import socket
 import threading
 import time
 from collections import defaultdict
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, ClassVar
+from typing import Any, Callable
 
 import json5
 import numpy as np
@@ -119,16 +121,6 @@ def token_exists(session: Any, key: str, timeout: float = 1.0) -> bool:
     return any(reply.ok is not None for reply in session.liveliness().get(key, timeout=timeout))
 
 
-def wait_until(cond: Callable[[], bool], timeout: float, period: float = 0.1) -> bool:
-    """Poll ``cond`` every ``period`` seconds until it is true (True) or ``timeout`` passed (its last value)."""
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        if cond():
-            return True
-        time.sleep(period)
-    return cond()
-
-
 def add_common_args(parser: argparse.ArgumentParser) -> None:
     """The options every ``pdnav serve`` command shares (Zenoh, key layout, instance id)."""
     g = parser.add_argument_group("zenoh and keys")
@@ -218,45 +210,12 @@ class Stats:
                                 dict(self.errors))
 
 
-@dataclass
-class SeqGaps:
-    """Finds lost sequence numbers per camera, for a worker that owns ``seq % stride == offset``.
-
-    A number is declared lost once the stream has gone ``patience`` owned numbers past it without it
-    arriving (0 for an in-order input, where a gap is a loss at once; more when several upstream workers
-    deliver out of order, so a late arrival is not mistaken for a loss). A number more than
-    ``RESTART_GAP`` owned numbers below or above the highest seen is a restarted or renumbered source,
-    counted in ``restarts``: counting starts afresh (a wild number is never taken for billions of losses)."""
-
-    stride: int = 1
-    patience: int = 0
-    high: dict[str, int] = field(default_factory=dict)
-    pending: dict[str, set[int]] = field(default_factory=dict)
-    restarts: int = 0
-    RESTART_GAP: ClassVar[int] = 1000
-
-    def update(self, camera: str, seq: int) -> list[int]:
-        """Record ``seq``; returns the owned numbers declared lost now, in order."""
-        high = self.high.get(camera)
-        pending = self.pending.setdefault(camera, set())
-        if high is None or abs(seq - high) > self.RESTART_GAP * self.stride:
-            self.restarts += high is not None
-            self.high[camera] = seq
-            pending.clear()
-            return []
-        if seq > high:
-            pending.update(range(high + self.stride, seq, self.stride))
-            self.high[camera] = high = seq
-        else:
-            pending.discard(seq)  # a late arrival, not a loss
-        lost = sorted(s for s in pending if s <= high - self.patience * self.stride)
-        pending.difference_update(lost)
-        return lost
-
-
 # ------------------------------------------------------------------------------------------------ runtime
 class ServiceRuntime:
     """One running service instance: session, keys, stats publishing, liveliness token, consumers, stop.
+
+    Declare the consumers (``consume``, ``watch_alive``), then ``run``: it declares the liveliness token, so
+    "alive" means ready.
 
     Consumers run each on their own thread; a handler that raises a PdnavError (bad input) has it logged
     and counted under its kind, any other exception is logged with its traceback and counted as
@@ -273,7 +232,7 @@ class ServiceRuntime:
         self.session = open_session(cfg)
         self._subscribers: list[Any] = []
         self._threads: list[threading.Thread] = []
-        self._token = self.session.liveliness().declare_token(self.keys.alive(service, self.instance))
+        self._token: Any = None
         self._stats_pub = self.session.declare_publisher(self.keys.stats(service, self.instance))
         self.log.info("%s %s up (zenoh %s, keys under %s)", service, self.instance, cfg["mode"], self.keys.root)
 
@@ -309,6 +268,11 @@ class ServiceRuntime:
         thread = threading.Thread(target=self._loop, args=(sub, handle), name=f"{self.service}:{key}", daemon=True)
         self._threads.append(thread)
         thread.start()
+
+    def watch_alive(self, key: str, on_token: Callable[[Any], None]) -> None:
+        """Call ``on_token(sample)`` on a Zenoh thread for every liveliness token matching ``key`` that is
+        present now (history) or appears or goes later (``sample.kind``); keep it to bookkeeping."""
+        self._subscribers.append(self.session.liveliness().declare_subscriber(key, on_token, history=True))
 
     def _loop(self, sub: Any, handle: Callable[[str, bytes], None]) -> None:
         import zenoh
@@ -360,10 +324,12 @@ class ServiceRuntime:
     def run(self, until: Callable[[], bool] | None = None, poll: float = 0.05) -> int:
         """Publish stats every second until SIGTERM/SIGINT (or ``until()`` is true), then shut down cleanly.
 
-        ``until`` is called every ``poll`` seconds (continuously with ``poll=0``: it paces itself)."""
+        ``until`` is called every ``poll`` seconds (continuously with ``poll=0``: it paces itself). The
+        liveliness token is declared first: every consumer is declared by now, so "alive" means ready."""
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGTERM, signal.SIGINT):
                 signal.signal(sig, lambda *_: self.stop.set())
+        self._token = self.session.liveliness().declare_token(self.keys.alive(self.service, self.instance))
         self.every(STATS_PERIOD_S, self.publish_stats, "stats")
         try:
             while not self.stop.is_set():
@@ -376,7 +342,8 @@ class ServiceRuntime:
         return 0
 
     def close(self) -> None:
-        """Undeclare subscribers first (unblocks the consumer threads), then the token, then the session."""
+        """Undeclare subscribers first (unblocks the consumer threads), then the token (if running), then the
+        session."""
         self.stop.set()
         for sub in self._subscribers:
             sub.undeclare()
@@ -386,7 +353,8 @@ class ServiceRuntime:
         try:
             self.publish_stats()
         finally:
-            self._token.undeclare()
+            if self._token is not None:
+                self._token.undeclare()
             self.session.close()
         self.log.info("%s %s stopped: %s errors=%s", self.service, self.instance, self.stats.counters,
                       dict(self.stats.errors))

@@ -1,4 +1,5 @@
-"""What the per-frame stages (proposal, verifier) share: K workers splitting one stream by sequence number.
+"""What the per-frame stages (proposal, verifier) share: K workers splitting one stream by sequence number
+(the bookkeeping is pdnav_core.stream.share; here: the options, following the membership, the stats).
 
 Worker ``i`` of ``K`` (``--workers K --worker-index i``) processes exactly the frames with ``seq % K == i``,
 so K workers on one camera never process a frame twice, and, while they keep up, none is lost. A worker
@@ -24,7 +25,8 @@ from typing import Any, Sequence
 
 from pdnav_core.errors import ConfigError
 from pdnav_core.schema import MAX_CAMERAS, check_camera_key
-from services.common import SeqGaps, ServiceRuntime
+from pdnav_core.stream.share import WorkerShare
+from services.common import ServiceRuntime
 
 JOIN_SETTLE_S = 0.5
 """With --workers auto: how long a worker joining running ones waits before it takes frames."""
@@ -54,23 +56,17 @@ def _workers(value: str) -> int | str:
 
 
 class Share:
-    """Which frames this worker owns, and the count of owned frames it missed."""
+    """This worker's share of each camera stream (pdnav_core.stream.share) and the stats of what it missed."""
 
     def __init__(self, args: argparse.Namespace, patience: int = 0) -> None:
         """``patience``: the default of ``--gap-patience`` for this stage (see SeqGaps)."""
         self.auto = args.workers == "auto"
         if not self.auto and (args.workers < 1 or not 0 <= args.worker_index < args.workers):
             raise ConfigError(f"--worker-index must be in [0, --workers), got {args.worker_index} of {args.workers}")
-        self.k = 1 if self.auto else args.workers
-        self.i = 0 if self.auto else args.worker_index
-        self.ring = args.ring or (4 if self.auto else 2 * self.k)
-        self.patience = patience if args.gap_patience is None else args.gap_patience
-        self.gaps = SeqGaps(stride=self.k, patience=self.patience)
-        self._reported: OrderedDict[str, set[int]] = OrderedDict()  # per camera, least recently seen first:
-        # numbers upstream said it lost
-        self._members: set[str] = set()
-        self._lock = threading.Lock()
-        self._settle_until = 0.0
+        k = 1 if self.auto else args.workers
+        self.ring = args.ring or (4 if self.auto else 2 * k)
+        self.ledger = WorkerShare(k, 0 if self.auto else args.worker_index,
+                                  patience if args.gap_patience is None else args.gap_patience)
 
     def follow(self, rt: ServiceRuntime) -> None:
         """With ``--workers auto``, keep K and i equal to the membership of ``rt``'s service (no-op otherwise)."""
@@ -81,30 +77,28 @@ class Share:
         running = [r.ok for r in rt.session.liveliness().get(rt.keys.alive(rt.service, "*"), timeout=2.0)
                    if r.ok is not None and str(r.ok.key_expr) != prefix + me]
         if running:
-            self._settle_until = time.monotonic() + JOIN_SETTLE_S
+            self.ledger.settle(time.monotonic() + JOIN_SETTLE_S)
+        members: set[str] = set()
+        lock = threading.Lock()
 
-        def on_token(sample) -> None:  # a Zenoh thread: only bookkeeping here
+        def on_token(sample: Any) -> None:  # a Zenoh thread: only bookkeeping here
             import zenoh
 
             name = str(sample.key_expr)[len(prefix):]
-            with self._lock:
+            with lock:
                 if sample.kind == zenoh.SampleKind.PUT:
-                    self._members.add(name)
+                    members.add(name)
                 else:
-                    self._members.discard(name)
-                members = sorted(self._members | {me})
-                k, i = len(members), members.index(me)
-                if (k, i) != (self.k, self.i):
-                    self.k, self.i = k, i
-                    self.gaps = SeqGaps(stride=k, patience=self.patience)
-                    rt.log.info("worker %d of %d (%s)", i, k, ", ".join(members))
+                    members.discard(name)
+                ordered = sorted(members | {me})
+                k, i = len(ordered), ordered.index(me)
+                if self.ledger.resize(k, i):
+                    rt.log.info("worker %d of %d (%s)", i, k, ", ".join(ordered))
 
-        watch = rt.session.liveliness().declare_subscriber(rt.keys.alive(rt.service, "*"), on_token, history=True)
-        rt._subscribers.append(watch)  # undeclared with the others, before the session closes
+        rt.watch_alive(rt.keys.alive(rt.service, "*"), on_token)
 
     def owns(self, seq: int) -> bool:
-        with self._lock:
-            return seq % self.k == self.i and time.monotonic() >= self._settle_until
+        return self.ledger.owns(seq, time.monotonic())
 
     def take(self, rt: ServiceRuntime, key: str, msg: Any, known: Sequence[int] = ()) -> list[int] | None:
         """Check ``msg`` (a decoded camera message) against its ``key``; None when it is not this worker's
@@ -115,41 +109,17 @@ class Share:
         return self.account(rt, msg.camera, msg.seq, msg.stamp, known)
 
     def account(self, rt: ServiceRuntime, camera: str, seq: int, stamp: float, known: Sequence[int] = ()) -> list[int]:
-        """Count the owned frames found lost before ``seq`` that upstream did not already report (``known``,
-        remembered across messages) as this worker's drops, record the input age, and return everything to
-        tell downstream as skipped (the newly found and the ``known``), sorted."""
-        with self._lock:
-            restarts = self.gaps.restarts
-            missed = set(self.gaps.update(camera, seq))
-            restarted = self.gaps.restarts > restarts
-            reported = self._reported.setdefault(camera, set())
-            self._reported.move_to_end(camera)
-            evicted = self._forget_oldest()
-            reported.update(known)
-            own = missed - reported
-            reported.difference_update(missed)
-            span = SeqGaps.RESTART_GAP * self.k  # numbers further from seq are never waited for: not kept
-            reported.difference_update([s for s in reported if abs(s - seq) > span])
-        if own:
-            rt.stats.count("dropped", len(own))
-        if restarted:  # a restarted or renumbered source (SeqGaps), not lost frames
+        """Account owned frame ``seq`` (WorkerShare.account): count this worker's drops, restarts and evicted
+        cameras, record the input age, and return everything to tell downstream as skipped, sorted."""
+        result = self.ledger.account(camera, seq, known)
+        if result.dropped:
+            rt.stats.count("dropped", result.dropped)
+        if result.restarted:  # a restarted or renumbered source (SeqGaps), not lost frames
             rt.stats.count("restarted")
-        if evicted:
-            rt.stats.count("cameras_evicted", evicted)
+        if result.evicted:
+            rt.stats.count("cameras_evicted", result.evicted)
         rt.stats.latency("input_age", time.time() - stamp)
-        return sorted(own | set(known))
-
-
-    def _forget_oldest(self) -> int:
-        """Drop the state of the cameras heard of longest ago beyond MAX_CAMERAS, so that a flood of camera names
-        cannot grow a worker without bound; returns how many (lock held)."""
-        n = 0
-        while len(self._reported) > MAX_CAMERAS:
-            camera, _ = self._reported.popitem(last=False)
-            self.gaps.high.pop(camera, None)
-            self.gaps.pending.pop(camera, None)
-            n += 1
-        return n
+        return result.skipped
 
 
 class StageOutput:

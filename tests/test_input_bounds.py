@@ -285,7 +285,7 @@ def _tud_frame(shared: Path) -> np.ndarray:
 def test_proposal_and_verifier_services_refuse_and_keep_their_output(tmp_path: Path, shared: Path) -> None:
     """Every refusal is counted by its reason, and a real frame sent before and after them gives the same
     proposals and detections (with people in them)."""
-    from services.common import wait_until
+    from helpers import wait_until
     from services.launch import Launcher
     from services.probe import Probe
 

@@ -20,10 +20,11 @@ from typing import Iterator
 import numpy as np
 import pytest
 
+from helpers import wait_until
 from pdnav_core.errors import DataNotFoundError
 from pdnav_core.io.live import SOURCE_LOST, SOURCE_OPEN, Backoff, SourceGaveUp, reconnecting
 from pdnav_core.schema import Frame
-from services.common import free_port, wait_until
+from services.common import free_port
 from services.launch import Launcher
 from services.probe import Probe
 

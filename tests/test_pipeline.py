@@ -19,9 +19,9 @@ import msgpack
 import numpy as np
 import zenoh
 
+from helpers import wait_until
 from pdnav_core.paths import MODELS_DIR, shared_root
 from pdnav_core.schema import SCHEMA_VERSION, Frame
-from services.common import wait_until
 from services.launch import Launcher
 from services.pipeline import DEMO_DIR
 from services.probe import Probe

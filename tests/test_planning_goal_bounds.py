@@ -85,7 +85,7 @@ def test_replan_policy_is_steady_with_a_fast_track_and_replans_for_a_huge_pose(p
 
 # ----------------------------------------------------------------------------------- the planner process
 def test_planner_process_answers_a_huge_goal_and_pose_and_plans_again(tmp_path: Path) -> None:
-    from services.common import wait_until
+    from helpers import wait_until
     from services.launch import Launcher
     from services.pipeline import DEMO_MAP
     from services.probe import Probe
@@ -117,8 +117,6 @@ def test_planner_process_answers_a_huge_goal_and_pose_and_plans_again(tmp_path: 
 
         try:
             launcher.wait_alive(["planner"])
-            assert wait_until(lambda: all(p.matching_status.matching for p in (pubs[keys.goal], pubs[keys.pose])),
-                              10)
             check_ok(send_goal(goal, "ok"))
             bad = send_goal((1e308, -1e308), "invalid_request")
             assert "outside the map" in bad.reason and len(bad.reason) < 150

@@ -1,7 +1,7 @@
 """Services on a local router (no detector models needed): the tracker and planner turn detections into
 tracks and a plan, the outside client (zenoh + msgpack only) gets them and sets the goal, every kind of bad
-input is logged and counted while the services keep running; plus the reorder buffer, gap counting and
-Zenoh configuration precedence as plain units."""
+input is logged and counted while the services keep running, a service is alive only once it receives; plus
+the worker share's counting and Zenoh configuration precedence as plain units."""
 
 from __future__ import annotations
 
@@ -17,13 +17,13 @@ import numpy as np
 import pytest
 import zenoh
 
+from helpers import wait_until
 from pdnav_core.errors import ConfigError
 from pdnav_core.schema import SCHEMA_VERSION, Detections, Frame, Goal
-from services.common import SeqGaps, wait_until, zenoh_config_dict
+from services.common import zenoh_config_dict
 from services.launch import Launcher
 from services.pipeline import DEMO_CALIBRATION, DEMO_MAP
 from services.probe import Probe
-from services.reorder import SeqReorder
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -116,7 +116,6 @@ def test_tracks_follow_the_walker(tmp_path: Path) -> None:
         try:
             launcher.wait_alive(["tracker"])
             pub = launcher.session.declare_publisher(launcher.keys.cam("cam0", "detections"))
-            assert wait_until(lambda: pub.matching_status, 10)  # the tracker's subscription reached the router
             t0 = time.time() - 4.0  # sent 5x faster than stamped: start in the past, never ahead of the clock
             for seq in range(40):
                 pub.put(Detections("cam0", seq, t0 + 0.1 * seq, 768, 576, _walker(seq)).encode())
@@ -133,30 +132,39 @@ def test_tracks_follow_the_walker(tmp_path: Path) -> None:
     assert track.cov.shape == (2, 2) and np.all(np.linalg.eigvalsh(track.cov) > 0)
 
 
-def test_reorder_restores_order_and_counts_drops() -> None:
-    r = SeqReorder(window_s=0.1)
-    assert r.push("c", 0, 0.0, "m0", [], now=0.0) == ["m0"]
-    assert r.push("c", 2, 0.2, "m2", [], now=0.01) == []  # 1 is missing: hold 2
-    assert r.push("c", 1, 0.1, "m1", [], now=0.02) == ["m1", "m2"]
-    assert r.push("c", 5, 0.5, "m5", [3], now=0.03) == []  # 3 reported lost, 4 missing
-    assert r.expire(now=0.05) == []
-    assert r.expire(now=0.2) == [("c", "m5")]  # gave up on 4
-    assert r.dropped == 2  # 3 (reported) and 4 (timed out)
-    assert r.push("c", 4, 0.4, "m4", [], now=0.3) == [] and r.late == 1
-    assert r.push("c", 0, 9.0, "n0", [], now=0.4) == ["n0"]  # restarted source: newer stamp, lower number
-    assert r.push("d", 7, 0.0, "d7", [], now=0.4) == ["d7"]  # cameras are independent
+def test_a_service_is_alive_only_once_it_receives() -> None:
+    """A service's liveliness token is declared by ``run``, after its consumers: not before, and a message
+    published the moment the token appears is processed (no waiting for the subscription)."""
+    import argparse
+    import threading
 
+    from services.common import ServiceRuntime, free_port, open_router, token_exists
 
-def test_seq_gaps_with_stride_and_patience() -> None:
-    gaps = SeqGaps(stride=2)
-    assert gaps.update("c", 1) == []
-    assert gaps.update("c", 3) == []
-    assert gaps.update("c", 9) == [5, 7]
-    assert gaps.update("c", 3001) == [] and gaps.restarts == 1  # far ahead: renumbered, not 1495 losses
-    assert gaps.update("c", 1) == [] and gaps.restarts == 2  # far below: a restarted source, counting starts again
-    assert gaps.update("c", 3) == []
-    late = SeqGaps(stride=1, patience=2)  # out-of-order input: wait before calling a number lost
-    assert [late.update("c", s) for s in (0, 2, 1, 4, 5, 6)] == [[], [], [], [], [3], []]
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = open_router(endpoint)
+    try:
+        for attempt in range(3):
+            name = f"r{attempt}"
+            args = argparse.Namespace(instance=name, site=f"ready{os.getpid()}", prefix="pdnav", zenoh_config=None,
+                                      mode="client", connect=[endpoint], listen=None)
+            rt = ServiceRuntime("ready", args)
+            got: list[bytes] = []
+            rt.consume(rt.keys.goal, lambda _key, payload: got.append(payload))
+            alive = threading.Event()
+            watch = router.liveliness().declare_subscriber(rt.keys.alive("ready", name), lambda _s: alive.set())
+            assert not token_exists(router, rt.keys.alive("ready", name), 0.3), "alive before it runs"
+            thread = threading.Thread(target=rt.run, daemon=True)
+            thread.start()
+            try:
+                assert alive.wait(10), "no liveliness token once running"
+                router.put(rt.keys.goal, b"first")
+                assert wait_until(lambda: got == [b"first"], 5), f"attempt {attempt}: the first message was lost"
+            finally:
+                rt.stop.set()
+                thread.join(10)
+                watch.undeclare()
+    finally:
+        router.close()
 
 
 def test_zenoh_config_precedence(tmp_path: Path) -> None:

@@ -12,9 +12,10 @@ import msgpack
 import numpy as np
 import pytest
 
+from helpers import wait_until
 from pdnav_core.schema import (MAX_CAMERAS, MAX_LIST_ITEMS, MAX_MAP_ENTRIES, MAX_TRACKS, CameraInfo, Detections,
                                LimitError, Plan, ServiceStats, Tracks)
-from services.common import Stats, wait_until
+from services.common import Stats
 from services.launch import Launcher
 from services.pipeline import DEMO_CALIBRATION
 from services.workers import Share
@@ -75,10 +76,10 @@ def test_a_flood_of_camera_names_keeps_a_worker_bounded_and_the_real_camera_coun
         if seq != 150:  # frame 150 of the real camera is lost
             share.account(rt, "real", seq, 0.0)  # type: ignore[arg-type]
         share.account(rt, f"fake{seq}", 7, 0.0)  # type: ignore[arg-type]
-    assert len(share._reported) <= MAX_CAMERAS
-    assert len(share.gaps.high) <= MAX_CAMERAS and len(share.gaps.pending) <= MAX_CAMERAS
+    assert len(share.ledger.reported) <= MAX_CAMERAS
+    assert len(share.ledger.gaps.high) <= MAX_CAMERAS and len(share.ledger.gaps.pending) <= MAX_CAMERAS
     assert rt.stats.counters["cameras_evicted"] == 300 + 1 - MAX_CAMERAS
-    assert "real" in share._reported  # heard of constantly: never the one forgotten
+    assert "real" in share.ledger.reported  # heard of constantly: never the one forgotten
     assert rt.stats.counters["dropped"] == 1  # the real camera's loss was still found
 
 
@@ -86,7 +87,7 @@ def test_skip_numbers_far_from_the_stream_are_not_remembered() -> None:
     share, rt = _share()
     share.account(rt, "c", 0, 0.0)  # type: ignore[arg-type]
     share.account(rt, "c", 1, 0.0, known=[2**63, *range(10**6, 10**6 + 5000)])  # type: ignore[arg-type]
-    assert share._reported["c"] == set()
+    assert share.ledger.reported["c"] == set()
 
 
 def test_tracker_refuses_calibrations_past_the_camera_cap_and_keeps_tracking(tmp_path: Path) -> None:

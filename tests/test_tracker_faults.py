@@ -1,6 +1,7 @@
-"""Tracker faults of issue 11 (items 1 and 5): a wild sequence number is a renumbered source, not 2^64 drops;
-stats counters saturate so stats always encode; and, through a real tracker process, a future-stamped message,
-a camera clock step and seq = 2^64-1 leave the stats flowing, the real person tracked and SIGTERM exiting 0."""
+"""Tracker faults of issue 11 (items 1 and 5): a worker takes a wild sequence number for a restarted source, not
+for 2^64 drops (the reorder buffer's and gap counter's own cases: test_stream_order.py); stats counters saturate
+so stats always encode; and, through a real tracker process, a future-stamped message, a camera clock step and
+seq = 2^64-1 leave the stats flowing, the real person tracked and SIGTERM exiting 0."""
 
 from __future__ import annotations
 
@@ -15,67 +16,14 @@ import zenoh
 
 from pdnav_core.geometry.calibration import load_calibrations
 from pdnav_core.geometry.floor import project_boxes
+from helpers import wait_until
 from pdnav_core.schema import Detections, ServiceStats, Tracks
-from services.common import COUNTER_MAX, SeqGaps, Stats, wait_until
+from pdnav_core.tracking import WorldTrackerParams
+from services.common import COUNTER_MAX, Stats
 from services.launch import Launcher
 from services.pipeline import DEMO_CALIBRATION
-from services.reorder import RESYNC_MESSAGES, SeqReorder
 
 WILD = 2**64 - 1  # the largest number msgpack encodes
-
-
-def _feed(r: SeqReorder, seqs, stamp0: float = 0.0, now: float = 0.0) -> list:
-    """Push messages ``seqs`` (message = its number, stamp = stamp0 + seq / 10); everything released, in order."""
-    out = []
-    for seq in seqs:
-        out += r.push("c", seq, stamp0 + seq / 10, seq, [], now)
-    return out
-
-
-def test_a_wild_sequence_number_costs_only_itself():
-    r = SeqReorder(window_s=0.1)
-    assert _feed(r, range(10)) == list(range(10))
-    assert r.push("c", WILD, 1.0, "wild", [], now=0.0) == []
-    assert _feed(r, range(10, 20)) == list(range(10, 20))
-    assert r.expire(now=5.0) == []
-    assert (r.jumps, r.dropped, r.late, r.restarts) == (1, 0, 0, 0)
-
-
-def test_a_renumbered_source_is_followed_after_a_few_agreeing_messages():
-    r = SeqReorder(window_s=0.1)
-    _feed(r, range(10))
-    base = 10**9
-    released = _feed(r, range(base, base + 20))
-    assert released == list(range(base + RESYNC_MESSAGES - 1, base + 20))  # the first N-1 were held suspect
-    assert r.restarts == 1 and r.jumps == RESYNC_MESSAGES - 1 and r.dropped == 0
-
-
-def test_a_bogus_message_cannot_stall_the_camera():
-    """A number just inside the range with a far-future stamp moves the expected number and the stamp a restart
-    is judged by; the real stream, now 'behind', is taken up again after a few messages, not ignored for ever."""
-    r = SeqReorder(window_s=0.1)
-    _feed(r, range(10))
-    assert r.push("c", 10 + r.max_gap, 1e12, "bogus", [], now=0.0) == []
-    assert r.expire(now=1.0) == [("c", "bogus")]
-    assert r.dropped == r.max_gap  # bounded by the gap, never by the number's size
-    released = _feed(r, range(10, 30), now=1.0)
-    assert released == list(range(10 + RESYNC_MESSAGES - 1, 30)) and r.restarts == 1
-
-
-def test_reported_skips_far_from_the_stream_are_not_kept():
-    r = SeqReorder(window_s=0.1)
-    r.push("c", 0, 0.0, "m0", [], now=0.0)
-    r.push("c", 2, 0.2, "m2", [1, WILD, *range(10**5, 10**5 + 5000)], now=0.0)
-    assert r.cameras["c"].skip == set()  # 1 was used at once; the rest lie beyond any expected number
-    assert r.dropped == 1
-
-
-def test_seq_gaps_take_a_wild_number_for_a_restart():
-    gaps = SeqGaps(stride=1)
-    assert [gaps.update("c", s) for s in (0, 1, 2)] == [[], [], []]
-    assert gaps.update("c", WILD) == [] and gaps.restarts == 1
-    assert gaps.update("c", 3) == [] and gaps.restarts == 2
-    assert gaps.update("c", 6) == [4, 5]  # counting goes on normally
 
 
 def test_a_worker_counts_a_wild_number_as_a_restart_not_as_drops():
@@ -126,7 +74,6 @@ def test_tracker_process_survives_future_stamps_a_clock_step_and_a_wild_seq(tmp_
                                    lambda s: stats.update(tracker=ServiceStats.decode(s.payload.to_bytes())))
         launcher.wait_alive(["tracker"])
         pub = session.declare_publisher(keys.cam("cam0", "detections"), congestion_control=zenoh.CongestionControl.BLOCK)
-        assert wait_until(lambda: pub.matching_status.matching, 10)
         for seq in range(80):
             now = time.time()
             stamp = now + (3600.0 if seq == 40 or seq >= 50 else 0.0)  # one bad message, then a lasting step
@@ -139,11 +86,12 @@ def test_tracker_process_survives_future_stamps_a_clock_step_and_a_wild_seq(tmp_
         assert wait_until(lambda: _tracker_counters(stats).get("clock_step") == 1 and stats["tracker"].stamp
                           > bad_sent + 1.0, 10), (stats, log())
         counters = _tracker_counters(stats)
-        assert counters["rejected_stamp_future"] == 1 + RESYNC_MESSAGES - 1, counters
+        resync = WorldTrackerParams().resync_messages
+        assert counters["rejected_stamp_future"] == 1 + resync - 1, counters
         assert counters["seq_jump"] == 1 and counters["dropped"] == 0 and counters["errors"] == 0, counters
         assert launcher.stop("tracker") == 0, log()
     published = {t.seq for t in tracks}
-    refused = {40, *range(50, 50 + RESYNC_MESSAGES - 1)}
+    refused = {40, *range(50, 50 + resync - 1)}
     assert published == set(range(80)) - refused, sorted(set(range(80)) - published)
     last = max(tracks, key=lambda t: t.seq)
     assert abs(last.stamp - bad_sent) < 1.0, "tracks are not on the tracker's clock after the step"

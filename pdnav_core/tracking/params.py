@@ -1,9 +1,10 @@
 """Tracker parameters, every one documented with its default.
 
 ``TrackerParams`` holds what both trackers share (association, gating, track life cycle).
-``WorldTrackerParams`` adds the floor-plane motion and measurement model (metres, seconds), the
-reorder buffer and the time policy; ``ImageTrackerParams`` adds the image-plane model, whose noises are fractions of the
-box height so that near and far people are treated alike.
+``WorldTrackerParams`` adds the floor-plane motion and measurement model (metres, seconds), the two orderings
+of a live stream (each camera's sequence order, then all cameras' stamp order) and the time policy;
+``ImageTrackerParams`` adds the image-plane model, whose noises are fractions of the box height so that near and
+far people are treated alike.
 """
 
 from __future__ import annotations
@@ -67,9 +68,14 @@ class WorldTrackerParams(TrackerParams):
     """Standard deviation of a new track's velocity (m/s); new tracks start at rest."""
     max_position_std: float = 1.5
     """A track whose largest position standard deviation exceeds this (m) is deleted (lost for too long)."""
+    seq_window_s: float = 0.15
+    """Sequence order (live streams, pdnav_core.stream.reorder): each camera's messages are released in sequence
+    order; a missing number is waited for until the oldest held message of that camera has waited this long (s,
+    on the host clock), numbers reported lost upstream not at all. It restores the order that K workers
+    scrambled, before the stamp order below."""
     reorder_window_s: float = 0.5
-    """Reorder buffer: measurements wait until every camera has reported past their stamp, or at most this long
-    (s, measured in stamps). One older than what was already fused is rejected and counted as ``late``."""
+    """Stamp order across cameras: measurements wait until every camera has reported past their stamp, or at most
+    this long (s, measured in stamps). One older than what was already fused is rejected and counted as ``late``."""
     min_score: float = 0.0
     """Detections scoring below this are ignored (counted as ``low_score``)."""
     height_range: tuple[float, float] = (1.0, 2.3)
@@ -82,15 +88,19 @@ class WorldTrackerParams(TrackerParams):
     resync_messages: int = 5
     """Time policy: this many consecutive refused messages of one camera whose stamps agree with each other
     (see ``resync_tolerance_s``) re-anchor that camera's time base (a clock step, counted as ``clock_step``);
-    the last of them is fused. At least 2, so that no single message can move a time base."""
+    the last of them is fused. Likewise in the sequence order, this many consecutive out-of-range numbers that
+    agree make a camera's new numbering (a renumbered source, ``restarted``). At least 2, so that no single
+    message can move a time base or a numbering."""
     resync_tolerance_s: float = 0.5
     """Consecutive refused messages agree when their stamps increase and, given the clock, their stamp spacing
     matches their arrival spacing within this (s)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if min(self.accel_std, self.init_velocity_std, self.max_position_std) <= 0 or self.reorder_window_s < 0:
-            raise ConfigError("accel_std, init_velocity_std, max_position_std must be > 0 and reorder_window_s >= 0")
+        if min(self.accel_std, self.init_velocity_std, self.max_position_std) <= 0 or min(
+                self.reorder_window_s, self.seq_window_s) < 0:
+            raise ConfigError("accel_std, init_velocity_std, max_position_std must be > 0 and reorder_window_s, "
+                              "seq_window_s >= 0")
         if self.max_future_s < 0 or self.resync_messages < 2 or self.resync_tolerance_s <= 0:
             raise ConfigError(f"need max_future_s >= 0, resync_messages >= 2 and resync_tolerance_s > 0, got "
                               f"{self.max_future_s}, {self.resync_messages}, {self.resync_tolerance_s}")

@@ -1,15 +1,15 @@
-"""Restores each camera's frame order for the tracker when K workers deliver frames out of order.
+"""Restores each camera's frame order before the tracker when K workers deliver frames out of order.
 
 Messages are released in sequence-number order per camera. A missing number is waited for until the
-oldest held message has waited ``window_s``; numbers a worker reported as dropped (``skipped``) are not
-waited for. Every number that never arrives is counted as dropped, and a message older than one already
-released is counted as late (and dropped).
+oldest held message has waited ``seq_window_s`` (WorldTrackerParams, host clock); numbers a worker reported
+as dropped (``skipped``) are not waited for. Every number that never arrives is counted as dropped, and a
+message older than one already released is counted as late (and dropped).
 
 A source that starts numbering afresh is counted in ``restarts``: at once when a lower number comes with a
-newer capture stamp, else once ``resync`` consecutive messages agree on a numbering (within ``max_gap`` of
-each other) outside the expected range (below the next number, or more than ``max_gap`` past it). So one
-message with a wild number costs only itself (counted in ``jumps`` when ahead, ``late`` when behind): it is
-never counted as billions of drops, nor can it stall the camera.
+newer capture stamp, else once ``resync_messages`` consecutive messages agree on a numbering (within
+``max_gap`` of each other) outside the expected range (below the next number, or more than ``max_gap`` past
+it). So one message with a wild number costs only itself (counted in ``jumps`` when ahead, ``late`` when
+behind): it is never counted as billions of drops, nor can it stall the camera.
 """
 
 from __future__ import annotations
@@ -17,10 +17,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from services.common import SeqGaps
-
-RESYNC_MESSAGES = 5
-"""Consecutive out-of-range messages agreeing on a numbering that make it the camera's new one."""
+from pdnav_core.stream.gaps import SeqGaps
+from pdnav_core.tracking.params import WorldTrackerParams
 
 
 @dataclass
@@ -33,13 +31,17 @@ class _CameraOrder:
 
 
 class SeqReorder:
-    """Per-camera reorder buffer; ``push`` and ``expire`` return the messages now in order."""
+    """Per-camera reorder buffer; ``push`` and ``expire`` return the messages now in order.
 
-    def __init__(self, window_s: float = 0.15, max_gap: int = SeqGaps.RESTART_GAP,
-                 resync: int = RESYNC_MESSAGES) -> None:
-        self.window_s = window_s
-        self.max_gap = max_gap
-        self.resync = resync
+    ``window_s`` and ``resync`` come from ``params`` (``seq_window_s``, ``resync_messages``); ``max_gap`` is
+    the stream's restart distance, SeqGaps.RESTART_GAP, as the workers use."""
+
+    max_gap = SeqGaps.RESTART_GAP
+
+    def __init__(self, params: WorldTrackerParams | None = None) -> None:
+        params = params or WorldTrackerParams()
+        self.window_s = params.seq_window_s
+        self.resync = params.resync_messages
         self.cameras: dict[str, _CameraOrder] = {}
         self.dropped = 0
         self.late = 0
