@@ -9,13 +9,13 @@ from __future__ import annotations
 import argparse
 import threading
 import time
-from collections import OrderedDict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from pdnav_core.schema import Detections, Frame, Plan, ServiceStats, Tracks
+from pdnav_core.schema import Detections, Frame, Plan, RobotPose, ServiceStats, Tracks
+from pdnav_core.stream.hold import HoldBuffer
 from services.common import ServiceRuntime
 
 MAX_HELD_FRAMES = 200
@@ -30,7 +30,7 @@ def _percentiles(values: list[float]) -> dict[str, float]:
 
 
 class Probe:
-    """Subscribes to tracks, stats and plan (and frames + detections when writing a video)."""
+    """Subscribes to tracks, stats and plan (and frames, detections and the robot pose when writing a video)."""
 
     def __init__(self, endpoint: str, site: str, video: Path | None = None, video_fps: float = 10.0,
                  calibration: str | None = None, map_yaml: str | None = None,
@@ -49,14 +49,16 @@ class Probe:
         self.video_fps = video_fps
         self.robot_xy = robot_xy
         self._writer: Any = None
-        self._frames: OrderedDict[tuple[str, int], Frame] = OrderedDict()
-        self._dets: OrderedDict[tuple[str, int], Detections] = OrderedDict()
+        self._frames: HoldBuffer[tuple[str, int], Frame] = HoldBuffer(MAX_HELD_FRAMES)
+        self._dets: HoldBuffer[tuple[str, int], Detections] = HoldBuffer(MAX_HELD_FRAMES)
+        self.pose: RobotPose | None = None
         self.written = 0
         k = self.rt.keys
         if video is not None:
             self._setup_video(calibration, map_yaml)
             self.rt.consume(k.cam("*", "frame"), self._on_frame, latest=MAX_HELD_FRAMES)
             self.rt.consume(k.cam("*", "detections"), self._on_detections)
+            self.rt.consume(k.pose, self._on_pose)
         self.rt.consume(k.tracks, self._on_tracks)
         self.rt.consume(k.stats(), self._on_stats)
         self.rt.consume(k.plan, self._on_plan)
@@ -64,19 +66,17 @@ class Probe:
     def _setup_video(self, calibration: str | None, map_yaml: str | None) -> None:
         from pdnav_core.geometry.calibration import load_calibrations
         from pdnav_core.planning.grid import OccupancyGrid
-        from services.annotate import FloorInset
+        from pdnav_core.stream.annotate import FloorInset
 
         self.cals = load_calibrations(calibration) if calibration else {}
         grid = OccupancyGrid.from_yaml(map_yaml) if map_yaml else None
         self.inset = FloorInset(grid.occupancy, grid.resolution, grid.origin) if grid is not None else None
 
     # -- handlers (consumer threads)
-    def _hold(self, store: OrderedDict, msg: Frame | Detections) -> None:
-        """Keep ``msg`` by (camera, seq) in ``store``, dropping the oldest beyond MAX_HELD_FRAMES."""
+    def _hold(self, store: HoldBuffer, msg: Frame | Detections) -> None:
+        """Keep ``msg`` by (camera, seq) in ``store`` (the oldest beyond MAX_HELD_FRAMES goes)."""
         with self.lock:
-            store[(msg.camera, msg.seq)] = msg
-            while len(store) > MAX_HELD_FRAMES:
-                store.popitem(last=False)
+            store.put((msg.camera, msg.seq), msg)
 
     def _on_frame(self, _key: str, payload: bytes) -> None:
         self._hold(self._frames, Frame.decode(payload))
@@ -95,6 +95,11 @@ class Probe:
         if self.video is not None:
             self._write(msg)
 
+    def _on_pose(self, _key: str, payload: bytes) -> None:
+        msg = RobotPose.decode(payload)
+        with self.lock:
+            self.pose = msg
+
     def _on_stats(self, _key: str, payload: bytes) -> None:
         msg = ServiceStats.decode(payload)
         with self.lock:
@@ -110,22 +115,23 @@ class Probe:
     def _write(self, tracks: Tracks) -> None:
         import cv2
 
-        from pdnav_core.geometry.floor import floor_to_image
-        from services.annotate import annotate
+        from pdnav_core.geometry.floor import foot_pixels
+        from pdnav_core.stream.annotate import annotate
 
         with self.lock:
-            frame = self._frames.pop((tracks.camera, tracks.seq), None)
-            dets = self._dets.pop((tracks.camera, tracks.seq), None)
-            plan = self.plan
+            frame = self._frames.pop((tracks.camera, tracks.seq))
+            dets = self._dets.pop((tracks.camera, tracks.seq))
+            plan, pose = self.plan, self.pose
         if frame is None:
             return
         bgr = np.ascontiguousarray(frame.rgb()[:, :, ::-1])
         feet: dict[int, tuple[int, int]] = {}
         cal = self.cals.get(frame.camera)
-        if cal is not None and cal.mount == "static" and tracks.tracks:
-            xy = np.array([[t.x, t.y] for t in tracks.tracks])
-            pix, ok = floor_to_image(cal.camera, cal.pose, xy)
-            feet = {t.id: (int(p[0]), int(p[1])) for t, p, o in zip(tracks.tracks, pix, ok) if o}
+        if cal is not None and tracks.tracks:
+            robot = (pose.x, pose.y, pose.theta) if pose is not None else None
+            placed = foot_pixels(cal, [t.id for t in tracks.tracks], np.array([[t.x, t.y] for t in tracks.tracks]),
+                                 robot)
+            feet = {i: (int(u), int(v)) for i, (u, v) in placed.items()}
         inset = self.inset.draw(tracks, plan, self.robot_xy) if self.inset is not None else None
         age = (time.time() - frame.stamp) * 1e3
         caption = f"{frame.camera} #{frame.seq}  {len(tracks.tracks)} tracks  latency {age:.0f} ms"

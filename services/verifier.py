@@ -47,9 +47,8 @@ def serve(args: argparse.Namespace) -> int:
     share = Share(args, patience=8)
     limits = limits_from_args(args)
     verifier = load_verifier(args.model, mode=args.verifier_mode, threshold=args.threshold)
-    if verifier.threshold is None and verifier.mode == "fused":
-        # the fused score is (log-odds - c) / a, so P(pedestrian) = 0.5 at -c / a: the tracker gets decisions
-        verifier.threshold = -verifier.fusion.c / verifier.fusion.a
+    if verifier.threshold is None and verifier.mode == "fused":  # the tracker gets decisions, not a ranking
+        verifier.threshold = verifier.fusion.even_odds_score()
     verifier.verify(WARMUP_IMAGE, np.array([[10.0, 10.0, 60.0, 120.0, 100.0]]))  # first call builds the graph
     rt = ServiceRuntime("verifier", args)
     rt.log.info("verifier mode %s, keeping scores >= %s", verifier.mode, verifier.threshold)

@@ -35,7 +35,7 @@ from pdnav_core.errors import ConfigError, InputError
 from pdnav_core.paths import PACKAGE_DIR
 
 if TYPE_CHECKING:
-    from services.viewer import ViewerState
+    from pdnav_core.stream.display import ViewerState
 
 STATIC_DIR = PACKAGE_DIR / "data" / "viewer"
 STATIC_TYPES = {".html": "text/html; charset=utf-8", ".js": "text/javascript; charset=utf-8",

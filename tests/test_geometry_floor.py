@@ -72,3 +72,20 @@ def test_robot_mount_follows_the_robot_pose():
     assert seen.all()
     fp = project_boxes(cal.camera, world_from_cam, boxes[:, :4])
     np.testing.assert_allclose(fp.xy, truth, atol=1e-9)
+
+
+def test_foot_pixels_place_people_in_static_and_robot_cameras():
+    from pdnav_core.geometry import foot_pixels
+
+    truth = np.array([[2.0, 5.0], [1.0, 4.0], [2.0, -20.0]])  # the third stands behind the robot
+    cal = robot_camera(height=1.0, pitch_down=0.2)
+    pose = (2.0, 1.0, np.pi / 2)
+    boxes, _ = render_boxes(cal, cal.world_from_camera(planar_pose(pose)), truth[:2], np.full(2, 1.7))
+    feet = foot_pixels(cal, [7, 8, 9], truth, pose)
+    assert list(feet) == [7, 8]
+    np.testing.assert_allclose([feet[7], feet[8]], boxes[:, :2] + boxes[:, 2:4] * [0.5, 1.0], atol=1e-6)
+    assert foot_pixels(cal, [7], truth[:1]) == {}  # a robot camera without the robot's pose places nobody
+    static = Calibration(cal.camera, "static", cal.world_from_camera(planar_pose(pose)))
+    same = foot_pixels(static, [7, 8, 9], truth)
+    assert list(same) == [7, 8]
+    np.testing.assert_allclose([same[7], same[8]], [feet[7], feet[8]], atol=1e-9)

@@ -131,6 +131,16 @@ def test_fit_fusion_recovers_known_weights() -> None:
         fit_fusion(acf, logit, acf < 40)  # higher ACF score = less likely: no valid rule
 
 
+def test_even_odds_score_is_where_the_fused_posterior_is_one_half() -> None:
+    rule = FusionRule(cnn_weight=2.0, a=0.1, b=0.2, c=-3.0, n_pos=10, n_neg=10)
+    threshold = rule.even_odds_score()
+    assert threshold == pytest.approx(30.0)
+    acf = np.array([threshold - 1.0, threshold, threshold + 1.0])
+    posterior = 1 / (1 + np.exp(-(rule.a * acf + rule.c)))  # logit 0: the fused score is the ACF score
+    assert rule.score(acf, np.zeros(3))[1] == pytest.approx(threshold) and posterior[1] == pytest.approx(0.5)
+    assert posterior[0] < 0.5 < posterior[2]
+
+
 def test_fit_fusion_drops_a_cnn_that_does_not_help_on_separable_data() -> None:
     # 40 proposals separable by the ACF score, CNN logit pure noise: a maximum-likelihood fit would diverge.
     rng = np.random.default_rng(3)

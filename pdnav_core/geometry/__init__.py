@@ -5,7 +5,8 @@
 * ``static_calibration_from_floor_points(image_pts, floor_pts, (w, h))`` builds a static calibration from
   four or more image↔floor point pairs (homography).
 * ``project_boxes(camera, world_from_cam, boxes)`` gives the floor points of boxes' bottom-middles with
-  covariances and a ``valid`` mask (rays missing the floor ahead are invalid).
+  covariances and a ``valid`` mask (rays missing the floor ahead are invalid); ``foot_pixels(cal, ids, xy,
+  robot_pose)`` places people's floor points back in a static or robot-mounted camera's image.
 """
 
 from pdnav_core.geometry.calibration import (
@@ -17,7 +18,7 @@ from pdnav_core.geometry.calibration import (
     save_calibrations,
 )
 from pdnav_core.geometry.camera import CameraModel
-from pdnav_core.geometry.floor import FloorNoise, FloorPoints, floor_to_image, project_boxes
+from pdnav_core.geometry.floor import FloorNoise, FloorPoints, floor_to_image, foot_pixels, project_boxes
 from pdnav_core.geometry.homography import floor_homography, static_calibration_from_floor_points
 from pdnav_core.geometry.transforms import RigidTransform, check_rotation, look_at, planar_pose
 
@@ -33,6 +34,7 @@ __all__ = [
     "check_rotation",
     "floor_homography",
     "floor_to_image",
+    "foot_pixels",
     "load_calibrations",
     "look_at",
     "planar_pose",

@@ -13,11 +13,13 @@ is returned too, so implausible boxes (a "person" 0.4 m or 4 m tall) can be reje
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 
+from pdnav_core.geometry.calibration import Calibration
 from pdnav_core.geometry.camera import CameraModel
-from pdnav_core.geometry.transforms import RigidTransform
+from pdnav_core.geometry.transforms import RigidTransform, planar_pose
 
 _STEP_PX = 0.5
 _MIN_DOWN = 1e-6
@@ -100,3 +102,14 @@ def floor_to_image(camera: CameraModel, world_from_cam: RigidTransform, floor_xy
     pix, front = camera.project(world_from_cam.inverse().apply(pts_w))
     inside = front & (pix[:, 0] >= 0) & (pix[:, 0] < camera.width) & (pix[:, 1] >= 0) & (pix[:, 1] < camera.height)
     return pix, inside
+
+
+def foot_pixels(cal: Calibration, ids: Sequence[int], floor_xy: np.ndarray,
+                robot_pose: Sequence[float] | None = None) -> dict[int, tuple[float, float]]:
+    """Where people stand in camera ``cal``'s image: ``{id: (u, v)}`` of their floor points (n, 2), for those in
+    view. A robot-mounted camera needs the robot's pose ``(x, y, yaw)`` at the time; without it nobody is placed."""
+    if len(ids) == 0 or (cal.mount == "robot" and robot_pose is None):
+        return {}
+    world_from_cam = cal.world_from_camera(planar_pose(robot_pose) if cal.mount == "robot" else None)
+    pix, ok = floor_to_image(cal.camera, world_from_cam, floor_xy)
+    return {i: (float(p[0]), float(p[1])) for i, p, o in zip(ids, pix, ok) if o}

@@ -60,6 +60,11 @@ class FusionRule:
     def score(self, acf: np.ndarray, logits: np.ndarray) -> np.ndarray:
         return np.asarray(acf, np.float64) + self.cnn_weight * self.cnn_term(logits)
 
+    def even_odds_score(self) -> float:
+        """The fused score at which P(pedestrian) = 0.5, ``-c / a`` (the fused score is ``(log-odds - c) / a``):
+        the threshold that turns fused scores into decisions."""
+        return -self.c / self.a
+
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 

@@ -13,6 +13,12 @@ from pdnav_core.schema import Detections, Plan, Tracks
 _GREEN, _YELLOW, _CYAN, _RED, _WHITE = (60, 220, 60), (0, 220, 255), (255, 200, 0), (40, 40, 240), (255, 255, 255)
 
 
+def map_image(occupancy: np.ndarray) -> np.ndarray:
+    """An occupancy grid as a grey uint8 image to show: free light, unknown mid, occupied dark; row 0 is the top
+    of the map (the largest y), as images are drawn."""
+    return np.flipud(np.where(occupancy == 0, 235, np.where(occupancy < 0, 150, 60)).astype(np.uint8))
+
+
 def _colour(track_id: int) -> tuple[int, int, int]:
     hue = (track_id * 47) % 180
     bgr = cv2.cvtColor(np.uint8([[[hue, 200, 255]]]), cv2.COLOR_HSV2BGR)[0, 0]
@@ -32,8 +38,7 @@ class FloorInset:
         ny, nx = self.occupancy.shape
         self.scale = self.width / nx
         self.height = max(int(round(ny * self.scale)), 1)
-        img = np.where(self.occupancy == 0, 235, np.where(self.occupancy < 0, 150, 60)).astype(np.uint8)
-        img = cv2.resize(np.flipud(img), (self.width, self.height), interpolation=cv2.INTER_NEAREST)
+        img = cv2.resize(map_image(self.occupancy), (self.width, self.height), interpolation=cv2.INTER_NEAREST)
         self.base = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
 
     def px(self, xy: np.ndarray) -> np.ndarray:
