@@ -15,18 +15,15 @@ attempts ingest gives up with exit status 2, so a supervisor that restarts on fa
 from __future__ import annotations
 
 import argparse
-import configparser
 import threading
 import time
-from pathlib import Path
-from typing import Any, Iterator
+from typing import Iterator
 
-import cv2
 import numpy as np
 
-from pdnav_core.errors import ConfigError, DataNotFoundError, InputError
-from pdnav_core.io.frames import frame_files, read_image
-from pdnav_core.io.live import Backoff, SourceGaveUp, reconnecting
+from pdnav_core.errors import ConfigError, InputError
+from pdnav_core.io.frames import capture, open_source
+from pdnav_core.io.live import Backoff, SourceGaveUp, is_live, live_source, reconnecting
 from pdnav_core.schema import ENCODINGS, CameraInfo, Frame, Tracks
 from services.common import ServiceRuntime, add_common_args, token_exists
 
@@ -65,83 +62,7 @@ def add_args(p: argparse.ArgumentParser) -> None:
     add_common_args(p)
 
 
-# ------------------------------------------------------------------------------------------------ sources
-def open_source(spec: str, raw_jpeg: bool = False) -> tuple[Iterator[Any], float | None, bool]:
-    """(iterator of images, source frame rate or None, whether it can loop) for an --input value.
-
-    Each image is an RGB uint8 array, an InputError naming an unreadable file (counted, skipped), or
-    (JPEG bytes, width, height): with ``raw_jpeg`` the JPEG files of a MOTChallenge sequence are passed on
-    untouched, without decoding and re-encoding (its seqinfo.ini gives their size)."""
-    if is_live(spec):
-        return _capture(live_source(spec)), None, False
-    path = Path(spec)
-    if path.is_dir():
-        files = frame_files(path)
-        ini = path / "seqinfo.ini"
-        if not ini.is_file():
-            return _images(files), None, True
-        info = configparser.ConfigParser()
-        info.read(ini)
-        seq = info["Sequence"]
-        if raw_jpeg and all(f.suffix.lower() in (".jpg", ".jpeg") for f in files):
-            size = (seq.getint("imWidth"), seq.getint("imHeight"))
-            return ((f.read_bytes(), *size) for f in files), seq.getfloat("frameRate"), True
-        return _images(files), seq.getfloat("frameRate"), True
-    if path.is_file():
-        cap = cv2.VideoCapture(str(path))
-        try:
-            if not cap.isOpened():
-                raise DataNotFoundError(f"OpenCV cannot open video {path}")
-            if not cap.read()[0]:
-                raise InputError(f"video {path} has no decodable frames")
-            fps = cap.get(cv2.CAP_PROP_FPS) or None
-        finally:
-            cap.release()
-        return _capture(str(path)), fps, True
-    raise DataNotFoundError(f"input not found: {spec} (expected a video, a folder, a device index or a URL)")
-
-
-def _images(files: list[Path]) -> Iterator[np.ndarray | InputError]:
-    for f in files:
-        try:
-            yield read_image(f)
-        except InputError as exc:
-            yield exc
-
-
-def is_live(spec: str) -> bool:
-    """Whether an --input value is a live source: a camera device index or a stream URL."""
-    return spec.isdigit() or "://" in spec
-
-
-def live_source(spec: str) -> str | int:
-    """The OpenCV source of a live --input value: the device index as an int, else the URL."""
-    return int(spec) if spec.isdigit() else spec
-
-
-def _capture(source: str | int, timeout: float = 0.0) -> Iterator[np.ndarray]:
-    """Frames of a video file, camera device or stream URL (OpenCV), until it ends.
-
-    With ``timeout`` (seconds) a URL is opened with FFmpeg bounding the open and each read, so a stalled
-    stream ends (and is reopened) instead of blocking ingest for good."""
-    if timeout and isinstance(source, str):
-        ms = max(1, round(timeout * 1000))
-        cap = cv2.VideoCapture(source, cv2.CAP_FFMPEG,
-                               [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, ms, cv2.CAP_PROP_READ_TIMEOUT_MSEC, ms])
-    else:
-        cap = cv2.VideoCapture(source)
-    if not cap.isOpened():
-        raise DataNotFoundError(f"OpenCV cannot open {source!r}")
-    try:
-        while True:
-            ok, bgr = cap.read()
-            if not ok:
-                return
-            yield bgr[:, :, ::-1]
-    finally:
-        cap.release()
-
-
+# ------------------------------------------------------------------------------------------------ set-up
 def camera_info(path: str, camera: str, in_file: str | None) -> CameraInfo:
     """The CameraInfo of ``in_file`` (default ``camera``) in a calibration file, published as ``camera``."""
     from pdnav_core.geometry.calibration import load_calibrations
@@ -185,7 +106,7 @@ def live_frames(rt: ServiceRuntime, args: argparse.Namespace, policy: Backoff) -
         rt.stats.count("reconnects")
         rt.log.info("reopening %s in %.1f s", args.input, delay)
 
-    return reconnecting(lambda: _capture(source, args.source_timeout), f"source {args.input}", wait=rt.stop.wait,
+    return reconnecting(lambda: capture(source, args.source_timeout), f"source {args.input}", wait=rt.stop.wait,
                         report=rt.report, retrying=retrying, backoff=policy, max_tries=args.reconnect_tries)
 
 
@@ -198,7 +119,8 @@ def serve(args: argparse.Namespace) -> int:
     raw_jpeg = args.encoding == "jpeg"
     source_fps, loopable = None, False
     if not is_live(args.input):
-        images, source_fps, loopable = open_source(args.input, raw_jpeg)
+        source = open_source(args.input)
+        images, source_fps, loopable = source.images(raw_jpeg), source.fps, True
     rt = ServiceRuntime("ingest", args)
     if is_live(args.input):
         images = live_frames(rt, args, policy)
@@ -230,7 +152,7 @@ def serve(args: argparse.Namespace) -> int:
             if not (args.loop and loopable):
                 state["done"] = True
                 return
-            state["images"] = open_source(args.input, raw_jpeg)[0]
+            state["images"] = source.images(raw_jpeg)
             rgb = next(state["images"])
         except SourceGaveUp as exc:
             state["failed"], state["done"] = exc, True
@@ -243,8 +165,7 @@ def serve(args: argparse.Namespace) -> int:
         if isinstance(rgb, tuple):
             frame = Frame(args.camera, state["seq"], stamp, rgb[1], rgb[2], "jpeg", rgb[0])
         else:
-            frame = Frame.from_rgb(args.camera, state["seq"], stamp, np.ascontiguousarray(rgb), args.encoding,
-                                   args.jpeg_quality)
+            frame = Frame.from_rgb(args.camera, state["seq"], stamp, rgb, args.encoding, args.jpeg_quality)
         frame_pub.put(frame.encode())
         rt.stats.latency("encode", time.perf_counter() - t0)
         rt.stats.count("published")

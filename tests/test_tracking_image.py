@@ -7,9 +7,9 @@ import json
 import numpy as np
 
 from pdnav_core.cli.main import main
+from pdnav_core.io.mot import read_detections, read_mot, write_mot_results
 from pdnav_core.tracking import ImageTracker, ImageTrackerParams
 from pdnav_core.tracking.evaluation import evaluate_mot
-from pdnav_core.tracking.motfile import read_detections, write_results
 
 
 def _people(frame: int) -> np.ndarray:
@@ -64,7 +64,8 @@ def test_mot_files_round_trip_and_evaluation(tmp_path):
     # identities swapped after frame 15, one person missed in frames 1-5
     rows = [(f, (pid if f <= 15 else 3 - pid), box) for f, b in dets.items() for pid, box in enumerate(b, start=1)
             if not (pid == 2 and f <= 5)]
-    assert write_results(res, rows) == 55
+    write_mot_results(res, np.array([[f, tid, *box[:4], 1.0] for f, tid, box in rows]))
+    assert len(read_mot(res)) == 55
     m = evaluate_mot(gt, res)
     assert m["num_switches"] == 2 and m["num_misses"] == 5 and m["num_false_positives"] == 0
     np.testing.assert_allclose(m["mota"], 100 * (1 - 7 / 60))

@@ -25,8 +25,8 @@ import cv2
 import numpy as np
 import pytest
 
+from pdnav_core.io.mot import read_detections
 from pdnav_core.schema import Detections, Frame, Keys
-from pdnav_core.tracking.motfile import read_detections
 from services.common import free_port
 from services.launch import Launcher
 from services.pipeline import DEMO_DIR

@@ -66,10 +66,10 @@ def _run(args: argparse.Namespace) -> int:
     if not Path(args.input).exists():
         raise DataNotFoundError(f"demo video not found: {args.input} (install it: sudo apt-get install opencv-doc, "
                                 "or `make demo`; or pass --input)")
-    from services.ingest import open_source
+    from pdnav_core.io.frames import open_source
 
     out = Path(args.out_dir)
-    source_fps = open_source(args.input)[1] or 10.0
+    source_fps = open_source(args.input).fps or 10.0
     spec = PipelineSpec(
         input=args.input, out_dir=out, acf_model=args.acf_model, verifier_model=args.verifier_model,
         proposal_workers=args.proposal_workers, pace=args.pace, max_frames=args.max_frames,

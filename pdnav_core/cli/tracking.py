@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import configparser
 import json
 import logging
 from pathlib import Path
@@ -53,15 +52,11 @@ def register(groups: dict) -> None:
     c.set_defaults(func=_calib)
 
 
-def _frame_rate(seq: Path, given: float | None) -> float:
-    if given is not None:
-        return given
-    ini = seq / "seqinfo.ini"
-    if ini.is_file():
-        cfg = configparser.ConfigParser()
-        cfg.read(ini)
-        return float(cfg.get("Sequence", "frameRate", fallback="25"))
-    return 25.0
+def _sequence(path: str):
+    """The MOTChallenge sequence at ``path``, or None when the input is not one (a video, an image folder)."""
+    from pdnav_core.io.sequence import Sequence
+
+    return Sequence.open(path) if Sequence.is_sequence(path) else None
 
 
 def _detections(args: argparse.Namespace):
@@ -69,17 +64,17 @@ def _detections(args: argparse.Namespace):
     import numpy as np
 
     if args.det:
-        from pdnav_core.tracking.motfile import read_detections
+        from pdnav_core.io.mot import read_detections
 
         dets = read_detections(args.det)
-        seq = Path(args.input)
-        n_frames = len(list((seq / "img1").glob("*"))) if (seq / "img1").is_dir() else 0
+        seq = _sequence(args.input)
+        n_frames = (seq.frame_count() if seq is not None else None) or 0
         last = max([n_frames, *dets.keys()]) if dets or n_frames else 0
         for frame in range(1, last + 1):
             yield frame, dets.get(frame, np.zeros((0, 5)))
         return
     from pdnav_core.acf import load_detector
-    from pdnav_core.io.frames import iter_frames
+    from pdnav_core.io.frames import open_source
 
     detector = load_detector(args.model)
     verifier = None
@@ -87,7 +82,7 @@ def _detections(args: argparse.Namespace):
         from pdnav_core.verifier import load_verifier
 
         verifier = load_verifier("default")
-    for frame, rgb in iter_frames(args.input):
+    for frame, rgb in open_source(args.input).frames():
         boxes = detector.detect(rgb)
         if verifier is not None:
             boxes = verifier.verify(rgb, boxes)
@@ -95,12 +90,14 @@ def _detections(args: argparse.Namespace):
 
 
 def _track(args: argparse.Namespace) -> int:
-    from pdnav_core.errors import ConfigError
-    from pdnav_core.tracking.motfile import write_results, write_world_results
+    import numpy as np
 
+    from pdnav_core.errors import ConfigError
+    from pdnav_core.io.mot import write_mot_results
     from pdnav_core.tracking.presets import MOT_COAST
 
-    fps = _frame_rate(Path(args.input), args.fps)
+    seq = _sequence(args.input)
+    fps = args.fps if args.fps is not None else (seq.frame_rate if seq is not None else None) or 25.0
     coast = MOT_COAST if args.coast is None else args.coast
     rows = []
     if args.image_plane:
@@ -112,7 +109,7 @@ def _track(args: argparse.Namespace) -> int:
             tracker.update(frame / fps, boxes)
             # as SORT does: in the first N frames no track can be confirmed yet, so report the tentative ones seen
             warmup = frame <= tracker.params.confirm_hits
-            rows += [(frame, t.id, t.box) for t in tracker.tracks(confirmed_only=not warmup)
+            rows += [(frame, t.id, *t.box[:4], 1.0) for t in tracker.tracks(confirmed_only=not warmup)
                      if t.misses <= (coast if t.confirmed else 0)]
     else:
         from pdnav_core.geometry import load_calibrations
@@ -129,17 +126,19 @@ def _track(args: argparse.Namespace) -> int:
         params = WorldTrackerParams(association=args.association, reorder_window_s=0.0,
                                     min_score=MOT_MIN_SCORE if args.min_score is None else args.min_score)
         tracker = WorldTracker(cals, params)
+        floor = []
         for frame, boxes in _detections(args):
             tracker.add_detections(cam, frame / fps, boxes)
-            rows += [(frame, t.id, t.last_box, t.x, t.y)
-                     for t in tracker.tracks_at(frame / fps, confirmed_only=True) if t.misses <= coast]
+            people = [t for t in tracker.tracks_at(frame / fps, confirmed_only=True) if t.misses <= coast]
+            rows += [(frame, t.id, *t.last_box[:4], 1.0) for t in people]
+            floor += [(t.x, t.y) for t in people]
         if tracker.rejections:
             log.info("rejections: %s", dict(tracker.rejections))
-        n = write_world_results(args.out, rows)
-        print(f"wrote {n} people of {len({r[1] for r in rows})} tracks (box and floor x, y) to {args.out}")
+        write_mot_results(args.out, np.array(rows).reshape(-1, 7), np.array(floor).reshape(-1, 2))
+        print(f"wrote {len(rows)} people of {len({r[1] for r in rows})} tracks (box and floor x, y) to {args.out}")
         return 0
-    n = write_results(args.out, rows)
-    print(f"wrote {n} boxes of {len({r[1] for r in rows})} tracks to {args.out}")
+    write_mot_results(args.out, np.array(rows).reshape(-1, 7))
+    print(f"wrote {len(rows)} boxes of {len({r[1] for r in rows})} tracks to {args.out}")
     return 0
 
 

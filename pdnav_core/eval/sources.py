@@ -9,15 +9,15 @@ with ``x y w h`` lines; frame = 1-based position of the image in name order, the
 
 from __future__ import annotations
 
-import configparser
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from pdnav_core.errors import DataNotFoundError, InputError
-from pdnav_core.io.frames import IMAGE_EXTS, list_images
-from pdnav_core.io.mot import read_mot
+from pdnav_core.io.frames import list_images
+from pdnav_core.io.mot import read_detections, read_mot
+from pdnav_core.io.sequence import SEQINFO, Sequence
 
 
 @dataclass
@@ -44,11 +44,8 @@ def _group(frames: np.ndarray, boxes: np.ndarray, extra: np.ndarray) -> dict[int
 
 
 def read_mot_detections(path: str | Path) -> dict[int, tuple[np.ndarray, np.ndarray]]:
-    """A MOT det file as ``{frame: (boxes (n,4), scores (n,))}``."""
-    a = _read_rows(Path(path), 7, "detection")
-    if np.any(a[:, 0] != np.round(a[:, 0])) or np.any(a[:, 0] < 1):
-        raise InputError(f"{path}: frame numbers must be positive integers")
-    return _group(a[:, 0].astype(int), a[:, 2:6], a[:, 6])
+    """A MOT det file (``pdnav_core.io.mot.read_detections``) as ``{frame: (boxes (n,4), scores (n,))}``."""
+    return {f: (b[:, :4], b[:, 4]) for f, b in read_detections(path).items()}
 
 
 def read_mot_gt(path: str | Path, n_frames: int | None = None) -> GroundTruth:
@@ -60,19 +57,6 @@ def read_mot_gt(path: str | Path, n_frames: int | None = None) -> GroundTruth:
     if last > n:
         raise InputError(f"{path}: gt frame {last} beyond the sequence length {n}")
     return GroundTruth(boxes=_group(frames, a[:, 2:6], a[:, 6] == 0), frame_ids=list(range(1, n + 1)))
-
-
-def _seq_length(seq: Path) -> int | None:
-    ini = seq / "seqinfo.ini"
-    if ini.is_file():
-        cp = configparser.ConfigParser()
-        cp.read(ini)
-        if cp.has_option("Sequence", "seqLength"):
-            return cp.getint("Sequence", "seqLength")
-    img = seq / "img1"
-    if img.is_dir():
-        return len([p for p in img.iterdir() if p.suffix.lower() in IMAGE_EXTS])
-    return None
 
 
 def read_annotation_folder(folder: str | Path) -> GroundTruth:
@@ -98,10 +82,11 @@ def load_ground_truth(path: str | Path) -> GroundTruth:
     p = Path(path)
     if p.is_file():
         seq = p.parent.parent
-        return read_mot_gt(p, _seq_length(seq) if (seq / "seqinfo.ini").is_file() else None)
+        return read_mot_gt(p, Sequence.open(seq).frame_count() if (seq / SEQINFO).is_file() else None)
     if p.is_dir():
-        if (p / "gt" / "gt.txt").is_file():
-            return read_mot_gt(p / "gt" / "gt.txt", _seq_length(p))
+        seq = Sequence.open(p)
+        if seq.gt_path.is_file():
+            return read_mot_gt(seq.gt_path, seq.frame_count())
         if (p / "annotations").is_dir():
             return read_annotation_folder(p)
         raise InputError(f"{p}: neither a MOT sequence (gt/gt.txt) nor an annotation folder (annotations/)")

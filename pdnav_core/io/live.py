@@ -23,6 +23,16 @@ SOURCE_LOST = "source_lost"
 """Error reason: a source that was delivering frames stopped (read failure, stream end, timeout)."""
 
 
+def is_live(spec: str) -> bool:
+    """Whether an input spec is a live source: a camera device index or a stream URL (else a file or folder)."""
+    return spec.isdigit() or "://" in spec
+
+
+def live_source(spec: str) -> str | int:
+    """The OpenCV source of a live input spec: the device index as an int, else the URL."""
+    return int(spec) if spec.isdigit() else spec
+
+
 class SourceLost(InputError):
     """A live source that stopped delivering frames."""
 

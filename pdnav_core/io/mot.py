@@ -1,7 +1,9 @@
-"""MOTChallenge text files: detections (``det.txt``), ground truth (``gt.txt``) and tracker results.
+"""MOTChallenge text files: detections (``det.txt``), ground truth (``gt.txt``) and tracker results; the one
+reader and writer of them (``pdnav detect``, ``pdnav track``, ``pdnav eval``).
 
 Every line is comma separated: ``frame, id, x, y, w, h, score_or_flag, a, b, c`` (x, y are 1-based pixel
-coordinates of the box's top-left corner). Detections use id -1 and -1 for the last three fields.
+coordinates of the box's top-left corner). Detections use id -1 and -1 for the last three fields; results of
+world-floor tracking put the floor position in the MOTChallenge world columns (``..., X, Y, 0``).
 """
 
 from __future__ import annotations
@@ -49,6 +51,16 @@ def read_mot(path: str | Path, min_columns: int = 6) -> np.ndarray:
     return out
 
 
+def read_detections(path: str | Path) -> dict[int, np.ndarray]:
+    """``{frame: (n, 5) [x, y, w, h, score]}`` from a MOT detection (or ground-truth) file, lines
+    ``frame,id,x,y,w,h,score[,...]`` (``id`` ignored); InputError unless frames are positive integers."""
+    rows = read_mot(path, min_columns=7)
+    if np.any(rows[:, 0] != np.round(rows[:, 0])) or np.any(rows[:, 0] < 1):
+        raise InputError(f"{path}: frame numbers must be positive integers")
+    frames = rows[:, 0].astype(int)
+    return {int(f): rows[frames == f, 2:7].copy() for f in np.unique(frames)}
+
+
 def det_rows(frame: int, boxes: np.ndarray) -> np.ndarray:
     """``(n, 5)`` ``[x, y, w, h, score]`` boxes of one frame -> ``(n, 6)`` ``[frame, x, y, w, h, score]`` rows."""
     boxes = np.asarray(boxes, np.float64).reshape(-1, 5)
@@ -81,8 +93,16 @@ def write_mot_det(path: str | Path, rows: np.ndarray) -> Path:
                          for fr, x, y, w, h, s in rows))
 
 
-def write_mot_results(path: str | Path, rows: np.ndarray) -> Path:
-    """Write tracks ``(n, 7)`` ``[frame, id, x, y, w, h, score]`` as ``frame,id,x,y,w,h,score,-1,-1,-1`` lines."""
+def write_mot_results(path: str | Path, rows: np.ndarray, world: np.ndarray | None = None) -> Path:
+    """Write tracks ``(n, 7)`` ``[frame, id, x, y, w, h, score]`` as ``frame,id,x,y,w,h,score,-1,-1,-1`` lines, or
+    with ``world`` (``(n, 2)`` floor positions X, Y in m) as ``frame,id,x,y,w,h,score,X,Y,0``."""
     rows = _check_rows(rows, 7, "result")
-    return _write(path, (f"{int(fr)},{int(tid)},{x:.3f},{y:.3f},{w:.3f},{h:.3f},{s:.4f},-1,-1,-1\n"
-                         for fr, tid, x, y, w, h, s in rows))
+    if world is None:
+        tails = ["-1,-1,-1"] * len(rows)
+    else:
+        world = _check_rows(world, 2, "world position")
+        if len(world) != len(rows):
+            raise InputError(f"{len(rows)} result rows but {len(world)} world positions")
+        tails = [f"{wx:.4f},{wy:.4f},0" for wx, wy in world]
+    return _write(path, (f"{int(fr)},{int(tid)},{x:.3f},{y:.3f},{w:.3f},{h:.3f},{s:.4f},{tail}\n"
+                         for (fr, tid, x, y, w, h, s), tail in zip(rows, tails)))
