@@ -387,56 +387,58 @@ _MODE_SUM, _MODE_DOWN, _MODE_DOWN_ACC, _MODE_UP = 0, 1, 2, 3
 
 
 @numba.njit(**_JIT)
-def _resample_row(row, dst, mode, m, src, wts, cnt, border):  # pragma: no cover - jitted
-    """Column pass of one row (``row`` -> ``dst``): integer-ratio sums, weighted left-to-right tap sums, or
+def _resample_cols_into(a, out, mode, m, src, wts, cnt, border):  # pragma: no cover - jitted
+    """Column pass (A -> C) into ``out`` (nc, ha, wb): integer-ratio sums, weighted left-to-right tap sums, or
     bilinear upsampling."""
-    wa, wb = row.shape[0], dst.shape[0]
+    nc, ha, wa = a.shape
+    wb = out.shape[2]
     one = np.float32(1.0)
-    if mode == _MODE_SUM and m == 2:
-        for xb in range(wb):
-            dst[xb] = row[2 * xb] + row[2 * xb + 1]
-    elif mode == _MODE_SUM and m == 4:
-        for xb in range(wb):
-            dst[xb] = ((row[4 * xb] + row[4 * xb + 1]) + row[4 * xb + 2]) + row[4 * xb + 3]
-    elif mode == _MODE_SUM:
-        for xb in range(wb):
-            acc = row[m * xb] + row[m * xb + 1]
-            for k in range(2, m):
-                acc = acc + row[m * xb + k]
-            dst[xb] = acc
-    elif mode == _MODE_DOWN and m == 3:
-        # at most 3 taps per output: missing taps have weight 0 and add +0, which leaves the sum's
-        # bits unchanged (channel values are finite and never -0); this form is branch-free
-        for xb in range(wb):
-            s0 = src[xb, 0]
-            s1 = min(s0 + 1, wa - 1)
-            s2 = min(s0 + 2, wa - 1)
-            dst[xb] = (row[s0] * wts[xb, 0] + row[s1] * wts[xb, 1]) + row[s2] * wts[xb, 2]
-    elif mode == _MODE_DOWN:
-        for xb in range(wb):
-            acc = row[src[xb, 0]] * wts[xb, 0]
-            for k in range(1, cnt[xb]):
-                acc = acc + row[src[xb, k]] * wts[xb, k]
-            dst[xb] = acc
-    else:
-        for xb in range(wb):
-            xa = src[xb, 0]
-            if border[xb]:
-                dst[xb] = row[xa]
+    for ch in range(nc):
+        for y in range(ha):
+            row = a[ch, y]
+            dst = out[ch, y]
+            if mode == _MODE_SUM and m == 2:
+                for xb in range(wb):
+                    dst[xb] = row[2 * xb] + row[2 * xb + 1]
+            elif mode == _MODE_SUM and m == 4:
+                for xb in range(wb):
+                    dst[xb] = ((row[4 * xb] + row[4 * xb + 1]) + row[4 * xb + 2]) + row[4 * xb + 3]
+            elif mode == _MODE_SUM:
+                for xb in range(wb):
+                    acc = row[m * xb] + row[m * xb + 1]
+                    for k in range(2, m):
+                        acc = acc + row[m * xb + k]
+                    dst[xb] = acc
+            elif mode == _MODE_DOWN and m == 3:
+                # at most 3 taps per output: missing taps have weight 0 and add +0, which leaves the sum's
+                # bits unchanged (channel values are finite and never -0); this form is branch-free
+                for xb in range(wb):
+                    s0 = src[xb, 0]
+                    s1 = min(s0 + 1, wa - 1)
+                    s2 = min(s0 + 2, wa - 1)
+                    dst[xb] = (row[s0] * wts[xb, 0] + row[s1] * wts[xb, 1]) + row[s2] * wts[xb, 2]
+            elif mode == _MODE_DOWN:
+                for xb in range(wb):
+                    acc = row[src[xb, 0]] * wts[xb, 0]
+                    for k in range(1, cnt[xb]):
+                        acc = acc + row[src[xb, k]] * wts[xb, k]
+                    dst[xb] = acc
             else:
-                wt = wts[xb, 0]
-                dst[xb] = row[xa] * wt + row[xa + 1] * (one - wt)
+                for xb in range(wb):
+                    xa = src[xb, 0]
+                    if border[xb]:
+                        dst[xb] = row[xa]
+                    else:
+                        wt = wts[xb, 0]
+                        dst[xb] = row[xa] * wt + row[xa + 1] * (one - wt)
+    return out
 
 
 @numba.njit(**_JIT)
 def _resample_cols(a, wb, mode, m, src, wts, cnt, border):  # pragma: no cover - jitted
-    """Column pass (A -> C) of every row of every plane."""
-    nc, ha, wa = a.shape
-    out = np.empty((nc, ha, wb), np.float32)
-    for ch in range(nc):
-        for y in range(ha):
-            _resample_row(a[ch, y], out[ch, y], mode, m, src, wts, cnt, border)
-    return out
+    """Column pass (A -> C) into a new ``(nc, ha, wb)`` array."""
+    out = np.empty((a.shape[0], a.shape[1], wb), np.float32)
+    return _resample_cols_into(a, out, mode, m, src, wts, cnt, border)
 
 
 @numba.njit(**_JIT)
@@ -583,7 +585,7 @@ def _fma32(typingctx, a, b, c):  # pragma: no cover - compiled into the kernels
 @numba.njit(**_JIT)
 def _ldcf_conv_kernel(level, kernels, out, mode, m, src, wts, cnt, border):  # pragma: no cover - jitted
     """conv2(·, K, 'same') of every channel with every bank (``kernels`` (n_filters, C, kw, kw) float32), each
-    output row then column-resampled (imResample's first pass) into ``out`` (n_filters*C, h, wb).
+    output plane then column-resampled (imResample's first pass) into ``out`` (n_filters*C, h, wb).
 
     Per output value, fused terms in the reference's order (source column ascending, then source row
     descending), vectorised across the output row, five source rows per pass over it. The level is
@@ -592,13 +594,14 @@ def _ldcf_conv_kernel(level, kernels, out, mode, m, src, wts, cnt, border):  # p
     n_f, _, kw, _ = kernels.shape
     o = kw // 2
     xp = np.zeros((h + 2 * o, w + 2 * o), np.float32)
-    acc = np.empty(w, np.float32)
+    plane = np.empty((1, h, w), np.float32)
     for c in range(n_chn):
         for r in range(h):
             xp[o + r, o:o + w] = level[c, r]
         for f in range(n_f):
             k = kernels[f, c]
             for r in range(h):
+                acc = plane[0, r]
                 acc[:] = 0.0
                 for v in range(kw - 1, -1, -1):
                     c0 = 2 * o - v
@@ -621,7 +624,8 @@ def _ldcf_conv_kernel(level, kernels, out, mode, m, src, wts, cnt, border):  # p
                         for s in range(w):
                             acc[s] = _fma32(kk, row[s], acc[s])
                         u += 1
-                _resample_row(acc, out[f * n_chn + c, r], mode, m, src, wts, cnt, border)
+            j = f * n_chn + c
+            _resample_cols_into(plane, out[j:j + 1], mode, m, src, wts, cnt, border)
     return out
 
 
