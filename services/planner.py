@@ -1,9 +1,9 @@
 """Planner: tracks + robot pose + goal -> a human-aware plan on ``robot/plan``.
 
-Subscribes ``tracks`` (latest-wins), ``robot/pose`` and ``robot/goal`` (reliable). Every tick it asks the
-replan policy (pdnav_core.planning.ReplanPolicy) whether the current plan still holds and plans again
-when not, or at once when the goal changes; the current plan is also re-sent every second for late
-subscribers. Without a pose message the robot is assumed to stand at ``--start``. A goal or pose off the map
+Subscribes ``tracks`` (latest-wins), ``robot/pose`` and ``robot/goal`` (reliable). Every tick it asks
+pdnav_core.stream.planning.LivePlanner for a plan: again when the replan policy (pdnav_core.planning.ReplanPolicy)
+says the current plan no longer holds, or at once when the goal changes; the current plan is also re-sent every
+second for late subscribers. Without a pose message the robot is assumed to stand at ``--start``. A goal or pose off the map
 (however far: 1e308 too) is answered once with status ``invalid_request``, which replaces the previous plan;
 tracks with absurd positions or speeds are counted by reason and left out (or kept as standing).
 """
@@ -11,14 +11,13 @@ tracks with absurd positions or speeds are counted by reason and left out (or ke
 from __future__ import annotations
 
 import argparse
-import threading
 import time
-from collections import Counter
 
 import numpy as np
 
 from pdnav_core.errors import ConfigError, InputError
-from pdnav_core.schema import Goal, Plan, RobotPose, Tracks
+from pdnav_core.schema import Goal, RobotPose, Tracks
+from pdnav_core.stream.planning import LivePlanner
 
 
 def _floats(text: str, n: tuple[int, ...], what: str) -> tuple[float, ...]:
@@ -29,16 +28,6 @@ def _floats(text: str, n: tuple[int, ...], what: str) -> tuple[float, ...]:
     if len(values) not in n or not all(np.isfinite(values)):
         raise ConfigError(f"{what}: expected {' or '.join(map(str, n))} finite numbers, got {text!r}")
     return values
-
-
-def track_problems(msg: Tracks) -> Counter:
-    """How many of ``msg``'s tracks the planner leaves out or slows down, by reason (see ``usable_person``)."""
-    from pdnav_core.planning.planner import usable_person
-    from pdnav_core.planning.social import Person
-
-    reasons = Counter(usable_person(Person(t.x, t.y, t.vx, t.vy, t.id))[1] for t in msg.tracks)
-    del reasons[""]
-    return reasons
 
 
 def add_args(p: argparse.ArgumentParser) -> None:
@@ -55,83 +44,43 @@ def add_args(p: argparse.ArgumentParser) -> None:
 def serve(args: argparse.Namespace) -> int:
     from pdnav_core.planning.grid import OccupancyGrid
     from pdnav_core.planning.planner import HumanAwarePlanner
-    from pdnav_core.planning.replan import ReplanPolicy
-    from pdnav_core.planning.social import Person
     from services.common import ServiceRuntime
 
-    planner = HumanAwarePlanner(OccupancyGrid.from_yaml(args.map))
-    policy = ReplanPolicy()
     start = _floats(args.start, (2, 3), "--start")
-    state: dict = {
-        "pose": (start + (0.0,))[:3],
-        "goal": _floats(args.goal, (2,), "--goal") if args.goal else None,
-        "goal_changed": args.goal is not None,
-        "tracks": None,
-        "plan": None,
-    }
-    lock = threading.Lock()
+    goal = _floats(args.goal, (2,), "--goal") if args.goal else None
+    live = LivePlanner(HumanAwarePlanner(OccupancyGrid.from_yaml(args.map)), (start + (0.0,))[:3], goal)
     rt = ServiceRuntime("planner", args)
     pub = rt.control_publisher(rt.keys.plan)
 
     def on_tracks(_key: str, payload: bytes) -> None:
         msg = Tracks.decode(payload)
-        with lock:
-            state["tracks"] = msg
-        for reason, n in track_problems(msg).items():
+        for reason, n in live.on_tracks(msg).items():
             what = "kept as standing" if reason == "track_too_fast" else "left out"
             rt.report(reason, InputError(f"tracks {msg.camera}#{msg.seq}: {n} track(s) {what} ({reason})"))
 
-    def on_pose(_key: str, payload: bytes) -> None:
-        msg = RobotPose.decode(payload)
-        with lock:
-            state["pose"] = (msg.x, msg.y, msg.theta)
-
     def on_goal(_key: str, payload: bytes) -> None:
         msg = Goal.decode(payload)
-        with lock:
-            state["goal"], state["goal_changed"] = (msg.x, msg.y), True
+        live.on_goal(msg)
         rt.log.info("new goal (%.6g, %.6g)", msg.x, msg.y)
 
     def tick() -> None:
-        with lock:
-            goal, pose, tracks, changed = state["goal"], state["pose"], state["tracks"], state["goal_changed"]
-            state["goal_changed"] = False
-        if goal is None:
+        out = live.tick(time.time())
+        if out is None:
             return
-        people = [Person(t.x, t.y, t.vx, t.vy, t.id) for t in (tracks.tracks if tracks else [])]
-        now = time.time()
-        if changed:
-            replan, reason = True, "goal changed"
-        else:
-            replan, reason = policy.should_replan(pose, people, now)
-        if not replan:
-            return
-        stamp = tracks.stamp if tracks else now
-        t0 = time.perf_counter()
-        try:
-            result = planner.plan(pose, goal, people, stamp=stamp)
-            policy.accept(result, now)
-            plan = Plan(now, stamp, result.status, result.waypoints, result.cost if result.ok else 0.0,
-                        result.reason or reason, np.array([goal]))
-        except InputError as exc:
-            rt.report("plan_request", exc)
-            plan = Plan(now, stamp, "invalid_request", np.zeros((0, 2)), 0.0, str(exc), np.array([goal]))
-            with lock:  # a bad goal is answered once, not retried every tick
-                if state["goal"] == goal:
-                    state["goal"] = None
-        rt.stats.latency("plan", time.perf_counter() - t0)
-        rt.stats.latency("age", time.time() - stamp)
-        state["plan"] = plan
-        pub.put(plan.encode())
+        if out.error is not None:
+            rt.report("plan_request", out.error)
+        rt.stats.latency("plan", out.seconds)
+        rt.stats.latency("age", time.time() - out.plan.tracks_stamp)
+        pub.put(out.plan.encode())
         rt.stats.count("processed")
         rt.stats.count("published")
 
     def resend() -> None:
-        if state["plan"] is not None:
-            pub.put(state["plan"].encode())
+        if live.plan is not None:
+            pub.put(live.plan.encode())
 
     rt.consume(rt.keys.tracks, on_tracks, latest=1)
-    rt.consume(rt.keys.pose, on_pose)
+    rt.consume(rt.keys.pose, lambda _key, payload: live.on_pose(RobotPose.decode(payload)))
     rt.consume(rt.keys.goal, on_goal)
     rt.every(args.tick, tick, "tick")
     rt.every(1.0, resend, "resend")
