@@ -257,3 +257,21 @@ def test_toolbox_options_outside_the_port_are_named(shared):
     o.pPyramid.pChns.pGradHist.softBin = -1
     with pytest.raises(ModelFormatError, match=r"softBin -1 \(only 0 and 1\); pGradHist.useHog"):
         _opts_from_mat(o)
+
+
+def test_ldcf_inria_loads_and_both_paths_agree(shared, cases):
+    """The fourth toolbox model (LDCF trained on INRIA: shrink 2, softBin 0, pad [14 12], 1567 trees of depth
+    <= 3) has no reference outputs; it loads, finds the person in an INRIA crop, and the numpy reference and the
+    fast path give the same raw windows bit for bit."""
+    model = load_toolbox_model(require_path(shared.joinpath(*toolbox_model_parts("LdcfInria"))))
+    o = model.opts
+    assert (o.pyramid.chns.shrink, o.pyramid.chns.soft_bin, o.pyramid.chns.color_smooth) == (2, 0, 1.0)
+    assert o.pyramid.pad == (14, 12) and o.n_filters == 4 and model.n_trees == 1567 and model.tree_depth == 0
+    assert model.fids.shape[0] == 15 and o.window_cells == (32, 16) and model.n_features == 20480
+    case = next(c for c in cases[("AcfCaltech+", "exact")] if c.name.endswith("person_414a"))
+    image = np.ascontiguousarray(np.repeat(np.repeat(case.image(), 2, axis=0), 2, axis=1))  # 320x192: people ~190 px
+    fast_raw = AcfDetector(model, fast=True).detect_raw(image)
+    np.testing.assert_array_equal(AcfDetector(model, fast=False).detect_raw(image), fast_raw)
+    boxes = bb_nms(fast_raw[:, 1:], o.nms)
+    x, _, w, h, score = boxes[0]
+    assert score > 50 and 150 < h < 220 and abs(x + w / 2 - 96) < 20  # the centred ~190 px person
