@@ -55,7 +55,8 @@ or `PDNAV_PREFIX`, `PDNAV_SITE`). `<camera>`, `<service>` and `<instance>` are n
 ${key_table}
 
 Watch `pdnav/<site>/alive/**` with a Zenoh liveliness subscriber (history on) to see instances come and
-go; a killed process's token disappears when its session times out.
+go; a killed process's token disappears when its session times out. A service declares its token only once
+it has subscribed to all its inputs, so a message published after the token appears is received.
 
 **Dropped frames.** Frame sequence numbers increase by one per captured frame. Under overload a stage keeps
 only the newest frames, so some are never processed: each worker counts those of its share in its stats
