@@ -108,7 +108,7 @@ def no_decoding(monkeypatch: pytest.MonkeyPatch) -> None:
     def refuse(*_args: object) -> None:
         raise AssertionError("the JPEG was decoded")
 
-    monkeypatch.setattr(schema.cv2, "imdecode", refuse)
+    monkeypatch.setattr(cv2, "imdecode", refuse)
 
 
 def test_an_8000_pixel_jpeg_claiming_64x64_is_refused_before_decoding(no_decoding: None) -> None:
