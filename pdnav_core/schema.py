@@ -3,7 +3,9 @@
 Each message is one msgpack map with two envelope fields, ``v`` (the schema version, ``SCHEMA_VERSION``)
 and ``type`` (the message type name), plus the message's own fields. Decoding checks the size, the
 msgpack framing, the version, the type and every field's type and shape, and raises ``SchemaError``
-naming the problem, so a service can log it, count it and keep going.
+naming the problem, so a service can log it, count it and keep going. A valid message is read in one pass by
+msgspec, against types generated from the declaration; anything msgspec refuses is judged by the declared
+checks, which name the problem (see *fast decoding*).
 
 This module is the one declaration of the wire: every field kind (``KINDS``: its check, its wire form, its JSON
 schema, its type in the docs), every message and field (with unit and meaning), the key layout (``KEY_LAYOUT``)
@@ -20,10 +22,13 @@ from __future__ import annotations
 
 import math
 import re
+import sys
 from dataclasses import MISSING, dataclass, field, fields
-from typing import Any, Callable, ClassVar
+from functools import lru_cache
+from typing import Annotated, Any, Callable, ClassVar, Literal, Optional, Union
 
 import msgpack
+import msgspec
 import numpy as np
 
 from pdnav_core.errors import ConfigError, InputError
@@ -243,12 +248,16 @@ def clip_boxes(boxes: np.ndarray, width: int, height: int, where: str) -> np.nda
 class Kind:
     """One wire field kind, declared once: ``check(value, where, limits)`` validates and converts a received
     value, ``to_wire`` gives its msgpack form, ``json`` its JSON schema (a function, since ``tracks`` and
-    ``frame`` refer to message classes declared below) and ``doc`` its type in docs/WIRE_SCHEMA.md."""
+    ``frame`` refer to message classes declared below), ``doc`` its type in docs/WIRE_SCHEMA.md, and ``spec``
+    (the msgspec type that accepts no more than ``check``, under given limits) with ``load`` (its decoded
+    value as ``check`` would return it) the fast decoding path."""
 
     check: Callable[[Any, str, Limits], Any]
     to_wire: Callable[[Any], Any]
     json: Callable[[], dict[str, Any]]
     doc: str
+    spec: Callable[[Limits], Any]
+    load: Callable[[Any, Limits], Any]
 
 
 def _unlimited(check: Callable[[Any, str], Any]) -> Callable[[Any, str, Limits], Any]:
@@ -259,8 +268,19 @@ def _same(value: Any) -> Any:
     return value
 
 
+def _kept(value: Any, _limits: Limits) -> Any:
+    return value
+
+
 def _float_list(value: Any) -> Any:
     return np.asarray(value, dtype=np.float64).tolist()
+
+
+def _array(cols: int | None) -> Callable[[Any, Limits], np.ndarray]:
+    """The ``load`` of a list of numbers (``cols`` None) or of ``cols``-number rows: a float64 array."""
+    if cols is None:
+        return lambda value, _limits: np.array(value, dtype=np.float64)
+    return lambda value, _limits: np.array(value, dtype=np.float64).reshape(-1, cols)
 
 
 _NUMBER: dict[str, Any] = {"type": "number"}
@@ -272,36 +292,65 @@ def _rows_json(cols: int) -> Callable[[], dict[str, Any]]:
                                                "maxItems": cols}}
 
 
+_FINITE = Annotated[float, msgspec.Meta(ge=-sys.float_info.max, le=sys.float_info.max)]
+"""A finite number: NaN fails both bounds, an infinity one of them."""
+_NONNEGATIVE = Annotated[int, msgspec.Meta(ge=0)]
+_NAME = Annotated[str, msgspec.Meta(pattern=_NAME_RE.pattern)]
+
+
+def _bounded(kind: Any, limit: int) -> Any:
+    return Annotated[kind, msgspec.Meta(max_length=limit)]
+
+
+def _row(cols: int) -> Any:
+    return tuple[(_FINITE,) * cols]
+
+
+def _spec(kind: Any) -> Callable[[Limits], Any]:
+    return lambda _limits: kind
+
+
 KINDS: dict[str, Kind] = {
     "name": Kind(_unlimited(_check_name), _same, lambda: {"type": "string"},
-                 "str (name: letters, digits, `_-.`)"),
-    "str": Kind(_unlimited(_check_str), _same, lambda: {"type": "string"}, "str"),
-    "int": Kind(_unlimited(_check_int), int, lambda: dict(_COUNT), "int (>= 0)"),
-    "float": Kind(_unlimited(_check_float), float, lambda: dict(_NUMBER), "float (finite)"),
+                 "str (name: letters, digits, `_-.`)", _spec(_NAME), _kept),
+    "str": Kind(_unlimited(_check_str), _same, lambda: {"type": "string"}, "str", _spec(str), _kept),
+    "int": Kind(_unlimited(_check_int), int, lambda: dict(_COUNT), "int (>= 0)", _spec(_NONNEGATIVE), _kept),
+    "float": Kind(_unlimited(_check_float), float, lambda: dict(_NUMBER), "float (finite)", _spec(_FINITE), _kept),
     # Foxglove's JSON-schema convention for binary fields (msgpack bin on the wire)
-    "bytes": Kind(_unlimited(_check_bytes), _same, lambda: {"type": "string", "contentEncoding": "base64"}, "bin"),
-    "boxes": Kind(_check_boxes, _float_list, _rows_json(5), "array of [float x5]"),
-    "points": Kind(_unlimited(_check_points), _float_list, _rows_json(2), "array of [float x2]"),
+    "bytes": Kind(_unlimited(_check_bytes), _same, lambda: {"type": "string", "contentEncoding": "base64"}, "bin",
+                  _spec(bytes), _kept),
+    "boxes": Kind(_check_boxes, _float_list, _rows_json(5), "array of [float x5]",
+                  lambda limits: _bounded(list[_row(5)], limits.max_boxes), _array(5)),
+    "points": Kind(_unlimited(_check_points), _float_list, _rows_json(2), "array of [float x2]",
+                   _spec(_bounded(list[_row(2)], MAX_LIST_ITEMS)), _array(2)),
     "vector": Kind(_unlimited(_check_vector), _float_list, lambda: {"type": "array", "items": dict(_NUMBER)},
-                   "array of float"),
+                   "array of float", _spec(list[_FINITE]), _array(None)),
     "matrix3": Kind(_unlimited(lambda v, w: _check_matrix(v, w, 3, 3)), _float_list, _rows_json(3),
-                    "3 arrays of [float x3]"),
+                    "3 arrays of [float x3]", _spec(tuple[_row(3), _row(3), _row(3)]), _array(None)),
     "matrix2": Kind(_unlimited(lambda v, w: _check_matrix(v, w, 2, 2)), _float_list, _rows_json(2),
-                    "2 arrays of [float x2]"),
+                    "2 arrays of [float x2]", _spec(tuple[_row(2), _row(2)]), _array(None)),
     "int_list": Kind(_unlimited(_check_int_list), _same, lambda: {"type": "array", "items": dict(_COUNT)},
-                     "array of int"),
+                     "array of int", _spec(_bounded(list[_NONNEGATIVE], MAX_LIST_ITEMS)), _kept),
     "float_map": Kind(_unlimited(_check_float_map), _same,
-                      lambda: {"type": "object", "additionalProperties": dict(_NUMBER)}, "map str -> float"),
+                      lambda: {"type": "object", "additionalProperties": dict(_NUMBER)}, "map str -> float",
+                      _spec(_bounded(dict[str, _FINITE], MAX_MAP_ENTRIES)), _kept),
     "int_map": Kind(_unlimited(_check_int_map), _same,
-                    lambda: {"type": "object", "additionalProperties": dict(_COUNT)}, "map str -> int"),
+                    lambda: {"type": "object", "additionalProperties": dict(_COUNT)}, "map str -> int",
+                    _spec(_bounded(dict[str, _NONNEGATIVE], MAX_MAP_ENTRIES)), _kept),
     "latency": Kind(_unlimited(_check_latency), _same,
                     lambda: {"type": "object",
                              "additionalProperties": {"type": "object", "additionalProperties": dict(_NUMBER)}},
-                    "map str -> map str -> float"),
+                    "map str -> map str -> float",
+                    _spec(_bounded(dict[str, _bounded(dict[str, _FINITE], MAX_MAP_ENTRIES)], MAX_MAP_ENTRIES)),
+                    _kept),
     "tracks": Kind(_unlimited(_check_tracks), lambda value: [t.to_wire() for t in value],
-                   lambda: {"type": "array", "items": fields_schema(Track)}, "array of `track` maps"),
+                   lambda: {"type": "array", "items": fields_schema(Track)}, "array of `track` maps",
+                   lambda limits: _bounded(list[_struct(Track, limits)], MAX_TRACKS),
+                   lambda value, limits: [_load(Track, t, limits) for t in value]),
     "frame": Kind(_check_frame, lambda value: None if value is None else value.to_wire(),
-                  lambda: {"anyOf": [fields_schema(Frame), {"type": "null"}]}, "`frame` map (no envelope) or nil"),
+                  lambda: {"anyOf": [fields_schema(Frame), {"type": "null"}]}, "`frame` map (no envelope) or nil",
+                  lambda limits: Optional[_struct(Frame, limits)],
+                  lambda value, limits: None if value is None else _load(Frame, value, limits)),
 }
 """Every field kind a message may declare (``_f(kind, ...)``)."""
 
@@ -378,16 +427,25 @@ class Message:
     @classmethod
     def decode(cls, payload: bytes, limits: Limits | None = None) -> Any:
         """Parse and validate msgpack bytes as this message type within ``limits`` (see ``decode_any``)."""
+        msg = _fast_decode(payload, limits or _DEFAULT_LIMITS)
+        if type(msg) is cls:
+            return msg
         obj = _unpack(payload)
         if obj.get("type") != cls.TYPE:
             raise SchemaError(f"expected a {cls.TYPE!r} message, got type {obj.get('type')!r}")
         return cls.from_wire({k: v for k, v in obj.items() if k not in ("v", "type")}, limits=limits)
 
 
-def _unpack(payload: bytes) -> dict[str, Any]:
+def _check_size(payload: bytes) -> int:
     size = len(payload)
     if size > MAX_PAYLOAD_BYTES:
         raise SchemaError(f"payload of {size} bytes exceeds the limit of {MAX_PAYLOAD_BYTES} bytes")
+    return size
+
+
+def _unpack(payload: bytes) -> dict[str, Any]:
+    """The envelope-checked map of a payload; SchemaError naming what is wrong (the checking path)."""
+    size = _check_size(payload)
     if size == 0:
         raise SchemaError("empty payload")
     try:
@@ -632,11 +690,59 @@ MESSAGE_TYPES: dict[str, type[Message]] = {
 
 def decode_any(payload: bytes, limits: Limits | None = None) -> Message:
     """Decode a message of whatever type its envelope names, within ``limits``."""
+    msg = _fast_decode(payload, limits or _DEFAULT_LIMITS)
+    if msg is not None:
+        return msg
     obj = _unpack(payload)
     cls = MESSAGE_TYPES.get(obj.get("type"))  # type: ignore[arg-type]
     if cls is None:
         raise SchemaError(f"unknown message type {obj.get('type')!r}")
     return cls.from_wire({k: v for k, v in obj.items() if k not in ("v", "type")}, limits=limits)
+
+
+# ------------------------------------------------------------------------------------- fast decoding
+# msgspec decodes and type-checks a valid message in one C pass, against types generated from the declaration
+# (``Kind.spec``) that accept no more than the checking path (``Kind.check``). Anything it refuses goes through
+# the checking path, which accepts it or raises the SchemaError naming the problem: errors are the same
+# either way, and a valid message never depends on which path read it.
+@lru_cache(maxsize=None)
+def _struct(cls: type[Message], limits: Limits, envelope: bool = False) -> type[msgspec.Struct]:
+    """The msgspec type of ``cls``'s fields within ``limits`` (with the ``v``/``type`` envelope if asked)."""
+    specs: list[tuple[Any, ...]] = [("v", Literal[SCHEMA_VERSION])] if envelope else []
+    for f in cls.wire_fields():
+        spec = f.kind.spec(limits)
+        specs.append((f.name, spec) if f.required else (f.name, Union[spec, msgspec.UnsetType], msgspec.UNSET))
+    tag = {"tag_field": "type", "tag": cls.TYPE} if envelope else {}
+    return msgspec.defstruct(f"{cls.__name__}Wire", specs, kw_only=True, **tag)
+
+
+@lru_cache(maxsize=None)
+def _decoder(limits: Limits) -> msgspec.msgpack.Decoder:
+    """One decoder for every message type (tagged by ``type``) within ``limits``."""
+    return msgspec.msgpack.Decoder(Union[tuple(_struct(cls, limits, True) for cls in MESSAGE_TYPES.values())])
+
+
+def _load(cls: type[Message], obj: msgspec.Struct, limits: Limits) -> Any:
+    """The message of a decoded msgspec value, with its cross-field checks and limits applied."""
+    values = {}
+    for f in cls.wire_fields():
+        value = getattr(obj, f.name)
+        if value is not msgspec.UNSET:
+            values[f.name] = f.kind.load(value, limits)
+    msg = cls(**values)
+    msg.validate()
+    msg.check_limits(limits, cls.TYPE)
+    return msg
+
+
+def _fast_decode(payload: bytes, limits: Limits) -> Message | None:
+    """The message of a valid payload, or None when the checking path must judge it."""
+    _check_size(payload)
+    try:
+        obj = _decoder(limits).decode(payload)
+        return _load(MESSAGE_TYPES[obj.__struct_config__.tag], obj, limits)
+    except (msgspec.MsgspecError, SchemaError):
+        return None
 
 
 # ---------------------------------------------------------------------------------------- JSON schemas

@@ -77,6 +77,27 @@ def test_round_trip(msg) -> None:
     assert _same(decode_any(msg.encode()), msg)
 
 
+@pytest.mark.parametrize("msg", _examples(), ids=lambda m: m.TYPE)
+def test_fast_path_reads_every_valid_message_as_the_checking_path_does(msg) -> None:
+    from pdnav_core.schema import _DEFAULT_LIMITS, _fast_decode, _unpack
+
+    payload = msg.encode()
+    fast = _fast_decode(payload, _DEFAULT_LIMITS)
+    assert fast is not None, "a valid message fell back to the checking path"
+    checked = type(msg).from_wire({k: v for k, v in _unpack(payload).items() if k not in ("v", "type")})
+    assert _same(fast, checked) and type(fast) is type(checked)
+
+
+def test_what_only_the_checking_path_accepts_still_decodes() -> None:
+    from pdnav_core.schema import _DEFAULT_LIMITS, _fast_decode
+
+    odd = _raw({"v": 1.0, "type": "detections", "camera": "c", "seq": 1, "stamp": 1.0, "width": 64, "height": 48,
+                "boxes": [[1, 2, 30, 40, True]]})  # v as a float, a bool score: the msgspec types refuse both
+    assert _fast_decode(odd, _DEFAULT_LIMITS) is None
+    det = Detections.decode(odd)
+    assert det.boxes.tolist() == [[1.0, 2.0, 30.0, 40.0, 1.0]] and decode_any(odd).boxes.shape == (1, 5)
+
+
 def test_frame_image_round_trip() -> None:
     img = _image()
     assert np.array_equal(Frame.from_rgb("c", 0, 0.0, img, encoding="bgr8").rgb(), img)
