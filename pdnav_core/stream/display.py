@@ -116,10 +116,6 @@ class CameraView:
         return (len(self.arrivals) - 1) / span if span > 0 else 0.0
 
 
-def _track_json(t: Any) -> dict[str, Any]:
-    return {"id": t.id, "x": t.x, "y": t.y, "vx": t.vx, "vy": t.vy, "cov": np.asarray(t.cov).tolist()}
-
-
 class ViewerState:
     """The latest of everything the page shows, fed by the Zenoh handlers (thread-safe, no Zenoh in it).
 
@@ -302,7 +298,7 @@ class ViewerState:
             services = self._service_rows(now)
         floor: dict[str, Any] = {
             "map": self.floor_map,
-            "tracks": [_track_json(t) for t in tracks.tracks] if tracks else [],
+            "tracks": [t.to_wire() for t in tracks.tracks] if tracks else [],
             "tracks_age_ms": round((now - tracks.stamp) * 1e3, 1) if tracks else None,
             "pose": {"x": pose.x, "y": pose.y, "theta": pose.theta} if pose else None,
             "goal": {"x": goal.x, "y": goal.y} if goal else None,
