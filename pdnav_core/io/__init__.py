@@ -1,1 +1,2 @@
-"""Reading frames (images, folders, MOTChallenge sequences, videos) and MOTChallenge text files."""
+"""The dataset layer: frame sources (images, folders, MOTChallenge sequences, videos, cameras and streams),
+MOTChallenge sequences and text files, JPEG coding, and live sources that reconnect."""
