@@ -588,42 +588,45 @@ def _ldcf_conv_kernel(level, kernels, out, mode, m, src, wts, cnt, border):  # p
     output plane then column-resampled (imResample's first pass) into ``out`` (n_filters*C, h, wb).
 
     Per output value, fused terms in the reference's order (source column ascending, then source row
-    descending), vectorised across the output row, five source rows per pass over it. The level is
-    zero-padded, so terms outside it add ``K*0`` (no change to the sum's bits)."""
+    descending). The zero-padded channel (row length ``W = w + kw - 1``) is scanned as one flat array, so each
+    pass (five source rows) is one long vectorised loop, whatever the level's width; output (r, s) sits at
+    ``r*W + s`` and the ``kw - 1`` entries past each row's end are never used. Terms outside the level add
+    ``K*0`` (no change to the sum's bits)."""
     n_chn, h, w = level.shape
     n_f, _, kw, _ = kernels.shape
     o = kw // 2
-    xp = np.zeros((h + 2 * o, w + 2 * o), np.float32)
-    plane = np.empty((1, h, w), np.float32)
+    wp = w + 2 * o
+    n = h * wp
+    xp = np.zeros((h + 2 * o) * wp + 2 * o, np.float32)
+    acc = np.empty(n, np.float32)
+    plane = acc.reshape(1, h, wp)[:, :, :w]
     for c in range(n_chn):
         for r in range(h):
-            xp[o + r, o:o + w] = level[c, r]
+            xp[(o + r) * wp + o:(o + r) * wp + o + w] = level[c, r]
         for f in range(n_f):
             k = kernels[f, c]
-            for r in range(h):
-                acc = plane[0, r]
-                acc[:] = 0.0
-                for v in range(kw - 1, -1, -1):
-                    c0 = 2 * o - v
-                    u = 0
-                    while u + 5 <= kw:
-                        k0, k1, k2, k3, k4 = k[u, v], k[u + 1, v], k[u + 2, v], k[u + 3, v], k[u + 4, v]
-                        top = r + 2 * o - u
-                        s0, s1, s2 = xp[top, c0:c0 + w], xp[top - 1, c0:c0 + w], xp[top - 2, c0:c0 + w]
-                        s3, s4 = xp[top - 3, c0:c0 + w], xp[top - 4, c0:c0 + w]
-                        for s in range(w):
-                            a = _fma32(k0, s0[s], acc[s])
-                            a = _fma32(k1, s1[s], a)
-                            a = _fma32(k2, s2[s], a)
-                            a = _fma32(k3, s3[s], a)
-                            acc[s] = _fma32(k4, s4[s], a)
-                        u += 5
-                    while u < kw:
-                        kk = k[u, v]
-                        row = xp[r + 2 * o - u, c0:c0 + w]
-                        for s in range(w):
-                            acc[s] = _fma32(kk, row[s], acc[s])
-                        u += 1
+            acc[:] = 0.0
+            for v in range(kw - 1, -1, -1):
+                u = 0
+                while u + 5 <= kw:
+                    k0, k1, k2, k3, k4 = k[u, v], k[u + 1, v], k[u + 2, v], k[u + 3, v], k[u + 4, v]
+                    b0 = (2 * o - u) * wp + 2 * o - v
+                    s0, s1, s2 = xp[b0:b0 + n], xp[b0 - wp:b0 - wp + n], xp[b0 - 2 * wp:b0 - 2 * wp + n]
+                    s3, s4 = xp[b0 - 3 * wp:b0 - 3 * wp + n], xp[b0 - 4 * wp:b0 - 4 * wp + n]
+                    for i in range(n):
+                        a = _fma32(k0, s0[i], acc[i])
+                        a = _fma32(k1, s1[i], a)
+                        a = _fma32(k2, s2[i], a)
+                        a = _fma32(k3, s3[i], a)
+                        acc[i] = _fma32(k4, s4[i], a)
+                    u += 5
+                while u < kw:
+                    kk = k[u, v]
+                    b0 = (2 * o - u) * wp + 2 * o - v
+                    row = xp[b0:b0 + n]
+                    for i in range(n):
+                        acc[i] = _fma32(kk, row[i], acc[i])
+                    u += 1
             j = f * n_chn + c
             _resample_cols_into(plane, out[j:j + 1], mode, m, src, wts, cnt, border)
     return out
