@@ -286,8 +286,8 @@ def test_proposal_and_verifier_services_refuse_and_keep_their_output(tmp_path: P
     """Every refusal is counted by its reason, and a real frame sent before and after them gives the same
     proposals and detections (with people in them)."""
     from helpers import wait_until
-    from services.launch import Launcher
-    from services.probe import Probe
+    from pdnav.launch import Launcher
+    from pdnav.probe import Probe
 
     if not (MODELS_DIR / "verifier_default.pt").exists():
         pytest.skip("shipped verifier weights missing")

@@ -25,8 +25,8 @@ from pdnav_core.errors import DataNotFoundError
 from pdnav_core.io.live import SOURCE_LOST, SOURCE_OPEN, Backoff, SourceGaveUp, reconnecting
 from pdnav_core.schema import Frame
 from services.common import free_port
-from services.launch import Launcher
-from services.probe import Probe
+from pdnav.launch import Launcher
+from pdnav.probe import Probe
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -22,9 +22,9 @@ import zenoh
 from helpers import wait_until
 from pdnav_core.paths import MODELS_DIR, shared_root
 from pdnav_core.schema import SCHEMA_VERSION, Frame
-from services.launch import Launcher
-from services.pipeline import DEMO_DIR
-from services.probe import Probe
+from pdnav.launch import Launcher
+from pdnav.pipeline import DEMO_DIR
+from pdnav.probe import Probe
 from tests.conftest import require_path
 
 

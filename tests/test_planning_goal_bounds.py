@@ -86,9 +86,9 @@ def test_replan_policy_is_steady_with_a_fast_track_and_replans_for_a_huge_pose(p
 # ----------------------------------------------------------------------------------- the planner process
 def test_planner_process_answers_a_huge_goal_and_pose_and_plans_again(tmp_path: Path) -> None:
     from helpers import wait_until
-    from services.launch import Launcher
-    from services.pipeline import DEMO_MAP
-    from services.probe import Probe
+    from pdnav.launch import Launcher
+    from pdnav.pipeline import DEMO_MAP
+    from pdnav.probe import Probe
 
     site = f"gb{os.getpid()}"
     start, goal = (-2.5, -5.0), (8.0, 12.0)

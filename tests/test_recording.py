@@ -31,8 +31,8 @@ from pdnav_core.recording import (SCHEMA_ENCODING, RecordingError, RecordingRead
                                   remap_key)
 from pdnav_core.schema import MESSAGE_TYPES, Goal, Plan, SchemaError, Track, Tracks, json_schema
 from services.common import open_router
-from services.launch import Launcher
-from services.pipeline import _drain
+from pdnav.launch import Launcher
+from pdnav.pipeline import _drain
 from test_viewer import CALIBRATION, PLANNER_ARGS, GtDetector, wait_until
 
 ROOT = "pdnav/rec"

@@ -21,9 +21,9 @@ from helpers import wait_until
 from pdnav_core.errors import ConfigError
 from pdnav_core.schema import SCHEMA_VERSION, Detections, Frame, Goal
 from services.common import zenoh_config_dict
-from services.launch import Launcher
-from services.pipeline import DEMO_CALIBRATION, DEMO_MAP
-from services.probe import Probe
+from pdnav.launch import Launcher
+from pdnav.pipeline import DEMO_CALIBRATION, DEMO_MAP
+from pdnav.probe import Probe
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from services.soak import MIB, SoakSample, rss_bytes, soak_report
+from pdnav.soak import MIB, SoakSample, rss_bytes, soak_report
 
 REPO = Path(__file__).resolve().parents[1]
 

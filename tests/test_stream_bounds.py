@@ -16,8 +16,8 @@ from helpers import wait_until
 from pdnav_core.schema import (MAX_CAMERAS, MAX_LIST_ITEMS, MAX_MAP_ENTRIES, MAX_TRACKS, CameraInfo, Detections,
                                LimitError, Plan, ServiceStats, Tracks)
 from services.common import Stats
-from services.launch import Launcher
-from services.pipeline import DEMO_CALIBRATION
+from pdnav.launch import Launcher
+from pdnav.pipeline import DEMO_CALIBRATION
 from services.workers import Share
 
 

@@ -20,8 +20,8 @@ from helpers import wait_until
 from pdnav_core.schema import Detections, ServiceStats, Tracks
 from pdnav_core.tracking import WorldTrackerParams
 from services.common import COUNTER_MAX, Stats
-from services.launch import Launcher
-from services.pipeline import DEMO_CALIBRATION
+from pdnav.launch import Launcher
+from pdnav.pipeline import DEMO_CALIBRATION
 
 WILD = 2**64 - 1  # the largest number msgpack encodes
 

@@ -28,8 +28,8 @@ import pytest
 from pdnav_core.io.mot import read_detections
 from pdnav_core.schema import Detections, Frame, Keys
 from services.common import free_port
-from services.launch import Launcher
-from services.pipeline import DEMO_DIR
+from pdnav.launch import Launcher
+from pdnav.pipeline import DEMO_DIR
 
 REPO = Path(__file__).resolve().parents[1]
 ARTIFACTS = REPO / "artifacts"

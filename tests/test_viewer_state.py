@@ -17,7 +17,7 @@ from pdnav_core.schema import (CameraInfo, Detections, Frame, Goal, Keys, LimitE
 from pdnav_core.stream.display import (DEFAULT_MAX_CAMERAS, HELD_FRAMES, MAX_SERVICE_ROWS, ViewerLimits,
                                        ViewerState, load_floor_map)
 from services.common import Stats, free_port
-from services.pipeline import DEMO_DIR
+from pdnav.pipeline import DEMO_DIR
 from services.viewer_http import HttpHooks, start_http
 
 KEYS = Keys(site="unit")

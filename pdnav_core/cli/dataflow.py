@@ -61,7 +61,7 @@ def _run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from pdnav_core.errors import DataNotFoundError
-    from services.pipeline import PipelineSpec, run_pipeline
+    from pdnav.pipeline import PipelineSpec, run_pipeline
 
     if not Path(args.input).exists():
         raise DataNotFoundError(f"demo video not found: {args.input} (install it: sudo apt-get install opencv-doc, "
@@ -92,7 +92,7 @@ def _bench(args: argparse.Namespace) -> int:
 
     from pdnav_core.paths import shared_path
     from services.common import free_port
-    from services.pipeline import DEMO_DIR, PipelineSpec, run_pipeline
+    from pdnav.pipeline import DEMO_DIR, PipelineSpec, run_pipeline
 
     source = args.input or str(shared_path("datasets", "mot15", "TUD-Stadtmitte"))
     results = {}
@@ -139,8 +139,8 @@ def _soak(args: argparse.Namespace) -> int:
 
     from pdnav_core.paths import shared_path
     from services.common import free_port
-    from services.pipeline import DEMO_DIR, PipelineSpec, run_pipeline
-    from services.soak import SoakMonitor, soak_report
+    from pdnav.pipeline import DEMO_DIR, PipelineSpec, run_pipeline
+    from pdnav.soak import SoakMonitor, soak_report
 
     source = args.input or str(shared_path("datasets", "mot15", "TUD-Stadtmitte"))
     monitor = SoakMonitor(period=args.sample_period)
@@ -179,7 +179,7 @@ def register_run_and_bench(groups: dict[str, argparse._SubParsersAction]) -> Non
     p.add_argument("--proposal-workers", type=int, default=1, help="K proposal workers (default: 1)")
     p.add_argument("--acf-model", default="default", help="ACF model (default: the shipped one)")
     p.add_argument("--verifier-model", default="default", help="verifier weights (default: the shipped ones)")
-    from services.pipeline import DEMO_CALIBRATION, DEMO_GOAL, DEMO_MAP, DEMO_START
+    from pdnav.pipeline import DEMO_CALIBRATION, DEMO_GOAL, DEMO_MAP, DEMO_START
 
     p.add_argument("--calibration", default=str(DEMO_CALIBRATION), help="calibration file (default: the demo's)")
     p.add_argument("--map", default=str(DEMO_MAP), help="floor map YAML (default: the demo's)")

@@ -13,8 +13,8 @@ from typing import Any, Callable
 from pdnav_core.bench.viewer_page import PagePoller
 from pdnav_core.errors import PdnavError
 from pdnav_core.paths import PACKAGE_DIR
-from services.launch import Launcher
-from services.probe import Probe
+from pdnav.launch import Launcher
+from pdnav.probe import Probe
 
 DEMO_DIR = PACKAGE_DIR / "data" / "demo"
 DEMO_CALIBRATION = DEMO_DIR / "vtest_calibration.yaml"

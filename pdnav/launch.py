@@ -1,6 +1,6 @@
 """Starts a local pipeline: a Zenoh router inside this process and services as separate processes.
 
-Used by ``pdnav run``, ``pdnav bench pipeline`` and the tests. Each service is ``python -m services.launch
+Used by ``pdnav run``, ``pdnav bench pipeline`` and the tests. Each service is ``python -m pdnav.launch
 <launcher pid> serve <service> ...`` in its own process (a fresh interpreter, so no Zenoh state is
 inherited), connected in client mode to the router on ``tcp/127.0.0.1:<port>``; its log goes to
 ``<log_dir>/<name>.log``.
@@ -56,7 +56,7 @@ class Launcher:
 
     def command(self, service: str, name: str, args: list[str]) -> list[str]:
         """The command line of one service instance connected to this router."""
-        return [sys.executable, "-m", "services.launch", str(os.getpid()), "serve", service, *args,
+        return [sys.executable, "-m", "pdnav.launch", str(os.getpid()), "serve", service, *args,
                 "--mode", "client", "--connect", self.endpoint, "--site", self.keys.site, "--instance", name]
 
     def start(self, service: str, args: list[str], name: str | None = None,
@@ -131,7 +131,7 @@ def watch_parent(parent: int, poll: float = PARENT_POLL_S, grace: float = EXIT_G
 
 
 def child_main(argv: list[str]) -> int:
-    """``python -m services.launch PARENT_PID ARGS...``: ``pdnav ARGS...`` that dies with process PARENT_PID."""
+    """``python -m pdnav.launch PARENT_PID ARGS...``: ``pdnav ARGS...`` that dies with process PARENT_PID."""
     parent = int(argv[0])
     if os.getppid() != parent:
         return 1  # the launcher died before this process got going
