@@ -136,7 +136,7 @@ def child_main(argv: list[str]) -> int:
     if os.getppid() != parent:
         return 1  # the launcher died before this process got going
     watch_parent(parent)
-    from pdnav_core.cli.main import main
+    from pdnav.cli.main import main
 
     return main(argv[1:])
 

@@ -12,7 +12,7 @@ from conftest import require_path
 from pdnav_core.acf import load_detector
 from pdnav_core.acf import detector as detector_mod
 from pdnav_core.acf.reference import REFERENCE_PARTS, TOOLBOX_MODEL_PARTS
-from pdnav_core.cli.main import main
+from pdnav.cli.main import main
 from pdnav_core.io.frames import read_image
 from pdnav_core.io.mot import read_mot
 

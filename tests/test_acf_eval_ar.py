@@ -42,7 +42,7 @@ def test_aspect_ratio_turns_a_too_wide_box_into_a_hit():
 
 
 def test_eval_detect_cli_ar_option(tmp_path, capsys):
-    from pdnav_core.cli.main import main
+    from pdnav.cli.main import main
 
     gt = tmp_path / "gt.txt"
     gt.write_text("1,1,100,50,30,100,1,1,1\n1,2,300,50,20,110,0,1,1\n")

@@ -67,7 +67,7 @@ def test_cli_writes_loadable_model_and_log(tiny_data: tuple[Path, Path], tmp_pat
     """`pdnav train acf` writes a native model the engine loads and detects with, plus the text log."""
     from pdnav_core.acf.detector import AcfDetector
     from pdnav_core.acf.model import load_model
-    from pdnav_core.cli.main import main
+    from pdnav.cli.main import main
 
     pos, neg = tiny_data
     out = tmp_path / "m.npz"
@@ -158,7 +158,7 @@ def test_cli_trains_caltech_style_ldcf_model(tiny_data: tuple[Path, Path], tmp_p
     on depth-3 trees and 4 learned 5x5 filters per channel; the saved model loads and detects."""
     from pdnav_core.acf.detector import AcfDetector
     from pdnav_core.acf.model import load_model
-    from pdnav_core.cli.main import main
+    from pdnav.cli.main import main
 
     pos, neg = tiny_data
     out = tmp_path / "ldcf.npz"

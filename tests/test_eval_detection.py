@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pdnav_core.cli.main import main
+from pdnav.cli.main import main
 from pdnav_core.errors import InputError
 from pdnav_core.eval import Frame, SETTINGS, evaluate, load_ground_truth, match_frame, read_mot_detections
 

@@ -55,7 +55,7 @@ def test_compare_speed_reports_both(small_person: tuple[np.ndarray, np.ndarray])
 
 def test_acf_modify_cli_writes_small_people_model(tmp_path: Path) -> None:
     from pdnav_core.acf.model import load_model
-    from pdnav_core.cli.main import main
+    from pdnav.cli.main import main
 
     out = tmp_path / "small.npz"
     assert main(["train", "acf-modify", "default", "--out", str(out), "--n-oct-up", "1"]) == 0

@@ -8,7 +8,7 @@ import json
 
 import numpy as np
 
-from pdnav_core.cli.main import main
+from pdnav.cli.main import main
 from pdnav_core.geometry import FloorNoise, load_calibrations, project_boxes
 
 

@@ -98,7 +98,7 @@ def test_stop_while_waiting_ends_the_frames() -> None:
 
 # ------------------------------------------------------------------------------ ingest as a process
 def _ingest(args: list[str]) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "pdnav_core.cli.main", "serve", "ingest", *args]
+    cmd = [sys.executable, "-m", "pdnav.cli.main", "serve", "ingest", *args]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=60, cwd=REPO)
 
 
@@ -270,7 +270,7 @@ def test_services_die_with_a_killed_pdnav_run(tmp_path: Path) -> None:
         writer.write(np.full((240, 320, 3), i % 200, np.uint8))
     writer.release()
     port = free_port()
-    cmd = [sys.executable, "-m", "pdnav_core.cli.main", "run", "--input", str(video), "--out-dir",
+    cmd = [sys.executable, "-m", "pdnav.cli.main", "run", "--input", str(video), "--out-dir",
            str(tmp_path / "demo"), "--no-video", "--viewer-port", str(port)]
     run = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     children: dict[int, str] = {}

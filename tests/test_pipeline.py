@@ -117,7 +117,7 @@ def test_pdnav_run_writes_video_and_timing(tmp_path: Path, shared: Path) -> None
     acf, verifier = _models()
     tud = require_path(shared / "datasets" / "mot15" / "TUD-Stadtmitte")
     out = tmp_path / "demo"
-    cmd = [sys.executable, "-m", "pdnav_core.cli.main", "run", "--input", str(tud), "--out-dir", str(out),
+    cmd = [sys.executable, "-m", "pdnav.cli.main", "run", "--input", str(tud), "--out-dir", str(out),
            "--max-frames", "40", "--acf-model", acf, "--verifier-model", verifier, "--no-viewer",
            "--calibration", str(DEMO_DIR / "tud_stadtmitte_calibration.yaml"),
            "--map", str(DEMO_DIR / "tud_stadtmitte_map.yaml"), "--start=2,1,0", "--goal=18,12"]

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pdnav_core.cli.main import main
-from pdnav_core.cli.planning import SCENARIO_NAMES
+from pdnav.cli.main import main
+from pdnav.cli.planning import SCENARIO_NAMES
 from pdnav_core.planning.scenarios import SCENARIOS, get_scenario
 from pdnav_core.planning.sim import SimResult, simulate
 

@@ -26,7 +26,7 @@ import msgpack
 import numpy as np
 import pytest
 
-from pdnav_core.cli.main import main
+from pdnav.cli.main import main
 from pdnav_core.recording import (SCHEMA_ENCODING, RecordingError, RecordingReader, RecordingWriter, ReplayClock,
                                   remap_key)
 from pdnav_core.schema import MESSAGE_TYPES, Goal, Plan, SchemaError, Track, Tracks, json_schema
@@ -288,7 +288,7 @@ class TrackLog:
 
 
 def _cli(launcher: Launcher, *args: str) -> list[str]:
-    return [sys.executable, "-m", "pdnav_core.cli.main", *args, "--mode", "client", "--connect", launcher.endpoint,
+    return [sys.executable, "-m", "pdnav.cli.main", *args, "--mode", "client", "--connect", launcher.endpoint,
             "--site", launcher.keys.site]
 
 

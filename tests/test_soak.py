@@ -53,7 +53,7 @@ def test_report_needs_samples_after_warmup() -> None:
 
 
 def test_short_soak_run_meets_the_target(shared: Path) -> None:
-    cmd = [sys.executable, "-m", "pdnav_core.cli.main", "bench", "soak", "--minutes", "0.5", "--warmup", "10",
+    cmd = [sys.executable, "-m", "pdnav.cli.main", "bench", "soak", "--minutes", "0.5", "--warmup", "10",
            "--window", "10", "--sample-period", "2"]
     out = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=240)
     assert out.returncode == 0, out.stderr[-3000:]

@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 
-from pdnav_core.cli.main import main
+from pdnav.cli.main import main
 from pdnav_core.io.mot import read_detections, read_mot, write_mot_results
 from pdnav_core.tracking import ImageTracker, ImageTrackerParams
 from pdnav_core.tracking.evaluation import evaluate_mot

@@ -194,7 +194,7 @@ def test_shipped_default_verifier_on_a_real_frame(shared: Path) -> None:
 def test_pdnav_detect_uses_the_verifier(shared: Path, tmp_path: Path) -> None:
     import shutil
 
-    from pdnav_core.cli.main import main
+    from pdnav.cli.main import main
 
     frames = tmp_path / "frames"
     frames.mkdir()
@@ -216,7 +216,7 @@ def test_pdnav_detect_uses_the_verifier(shared: Path, tmp_path: Path) -> None:
 
 
 def test_eval_verifier_on_a_sequence_reports_both_aucs(shared: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from pdnav_core.cli.main import main
+    from pdnav.cli.main import main
 
     seq = shared / "datasets" / "mot15" / "ETH-Bahnhof-first11"
     assert main(["eval", "verifier", "--sequence", str(seq)]) == 0

@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from pdnav_core.cli.main import main
+from pdnav.cli.main import main
 from pdnav_core.errors import InputError
 from pdnav_core.verifier.dataset import BuildConfig, build_training_set, inria_group
 from pdnav_core.verifier.network import NetConfig, load_checkpoint

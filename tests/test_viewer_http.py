@@ -16,7 +16,7 @@ from typing import Iterator
 
 import pytest
 
-from pdnav_core.cli.main import main
+from pdnav.cli.main import main
 from pdnav_core.schema import Frame
 from services.common import free_port
 from services.viewer_http import HttpHooks, HttpPolicy, ViewerHTTPServer, host_name, start_http

@@ -1,6 +1,6 @@
 """Entry point of the ``pdnav`` command.
 
-Subcommands are contributed by the modules of ``pdnav_core.cli``: each defines
+Subcommands are contributed by the modules of ``pdnav.cli``: each defines
 ``register(groups)``, where ``groups`` maps ``"top"`` to the top-level subparsers and ``"train"``,
 ``"eval"``, ``"bench"``, ``"export"``, ``"serve"`` to the subparsers of those command groups. A handler is set with
 ``parser.set_defaults(func=handler)``; it receives the parsed arguments and returns an exit code.
@@ -16,7 +16,7 @@ import pkgutil
 import sys
 from typing import Sequence
 
-import pdnav_core.cli as cli_pkg
+import pdnav.cli as cli_pkg
 from pdnav_core.errors import PdnavError
 
 GROUPS = {

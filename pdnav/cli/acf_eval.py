@@ -71,7 +71,7 @@ def _run(args: argparse.Namespace) -> int:
 def _bench_small(args: argparse.Namespace) -> int:
     from pdnav_core.acf.detector import load_model_any
     from pdnav_core.bench.acf_small_people import compare_speed
-    from pdnav_core.cli.acf import BENCH_SEQUENCE, _single_thread
+    from pdnav.cli.acf import BENCH_SEQUENCE, _single_thread
     from pdnav_core.io.frames import iter_frames
     from pdnav_core.paths import shared_path
 
