@@ -34,7 +34,7 @@ def folder(shared, tmp_path):
 
 def test_detect_writes_mot_det_lines(folder, mat_path, tmp_path, capsys):
     out = tmp_path / "det.txt"
-    assert main(["detect", str(folder), "--out", str(out), "--model", mat_path, "--no-verifier"]) == 0
+    assert main(["detect", str(folder), "--out", str(out), "--acf-model", mat_path, "--no-verifier"]) == 0
     rows = read_mot(out)
     det = load_detector(mat_path)
     files = sorted(folder.iterdir())
@@ -47,7 +47,7 @@ def test_detect_writes_mot_det_lines(folder, mat_path, tmp_path, capsys):
 
 def test_detect_reports_missing_verifier_weights(folder, tmp_path, capsys):
     missing = tmp_path / "missing.pt"
-    assert main(["detect", str(folder), "--out", str(tmp_path / "d.txt"), "--verifier", str(missing)]) == 2
+    assert main(["detect", str(folder), "--out", str(tmp_path / "d.txt"), "--verifier-model", str(missing)]) == 2
     assert "verifier weights not found" in capsys.readouterr().err
     assert not (tmp_path / "d.txt").exists()
 
@@ -59,7 +59,7 @@ def test_detect_reports_missing_default_model(folder, tmp_path, monkeypatch, cap
 
 
 def test_bench_ends_with_json_line(folder, mat_path, capsys):
-    assert main(["bench", "acf", str(folder), "--model", mat_path]) == 0
+    assert main(["bench", "acf", str(folder), "--acf-model", mat_path]) == 0
     last = capsys.readouterr().out.strip().splitlines()[-1]
     result = json.loads(last)
     assert result["frames"] == 1 and result["ms_per_frame"] > 0  # 3 frames, 2 of them warm-up
@@ -73,11 +73,11 @@ def test_detect_and_bench_with_the_caltech_models(folder, shared, tmp_path, caps
 
     model = str(require_path(shared.joinpath(*toolbox_model_parts(name))))
     out = tmp_path / "det.txt"
-    assert main(["detect", str(folder), "--out", str(out), "--model", model, "--no-verifier"]) == 0
+    assert main(["detect", str(folder), "--out", str(out), "--acf-model", model, "--no-verifier"]) == 0
     det = load_detector(model)
     want = sum(det.detect(read_image(f)).shape[0] for f in sorted(folder.iterdir()))
     assert read_mot(out).shape[0] == want > 0
     capsys.readouterr()
-    assert main(["bench", "acf", str(folder), "--model", model]) == 0
+    assert main(["bench", "acf", str(folder), "--acf-model", model]) == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert result["model"] == model and result["frames"] == 1 and result["ms_per_frame"] > 0

@@ -164,7 +164,8 @@ def test_cli_trains_caltech_style_ldcf_model(tiny_data: tuple[Path, Path], tmp_p
     out = tmp_path / "ldcf.npz"
     rc = main(["train", "acf", "--out", str(out), "--pos-dir", str(pos), "--neg-dir", str(neg), "--n-weak", "4,8",
                "--n-neg", "60", "--n-acc-neg", "100", "--n-per-neg", "10", "--shrink", "2", "--soft-bin", "1",
-               "--color-smooth", "0", "--max-depth", "3", "--real-boost", "--ldcf", "5,4"])
+               "--color-smooth", "0", "--max-depth", "3", "--real-boost", "--ldcf", "5,4",
+               "--neg-scales", "1", "--no-neg-flip", "--no-part-negatives", "--no-big-negatives"])
     assert rc == 0
     model = load_model(out)
     c = model.opts.pyramid.chns

@@ -35,7 +35,7 @@ def test_calibration_from_tud_floor_points_and_world_tracking(shared, tmp_path, 
 
     res = tmp_path / "world.txt"
     capsys.readouterr()
-    assert main(["track", str(seq), "--det", str(seq / "gt" / "gt.txt"), "--calib", str(calib), "--out", str(res),
+    assert main(["track", str(seq), "--det", str(seq / "gt" / "gt.txt"), "--calibration", str(calib), "--out", str(res),
                  "--min-score", "0"]) == 0
     assert main(["eval", "track", "--gt", str(seq), "--res", str(res), "--world", "1.0"]) == 0
     m = json.loads(capsys.readouterr().out.strip().splitlines()[-1])

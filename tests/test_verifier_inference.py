@@ -202,10 +202,10 @@ def test_pdnav_detect_uses_the_verifier(shared: Path, tmp_path: Path) -> None:
     weights = tmp_path / "v.pt"
     save_checkpoint(weights, VerifierNet(NetConfig(num_blocks=2)).eval(), {"fusion": RULE})
     out = {}
-    for name, extra in {"acf": ["--no-verifier"], "paper": ["--mode", "paper"], "fused": ["--mode", "fused"],
-                        "fused_thr": ["--mode", "fused", "--threshold", "1e9"]}.items():
+    for name, extra in {"acf": ["--no-verifier"], "paper": ["--verifier-mode", "paper"], "fused": ["--verifier-mode", "fused"],
+                        "fused_thr": ["--verifier-mode", "fused", "--threshold", "1e9"]}.items():
         path = tmp_path / f"{name}.txt"
-        assert main(["detect", str(frames), "--out", str(path), "--verifier", str(weights), *extra]) == 0
+        assert main(["detect", str(frames), "--out", str(path), "--verifier-model", str(weights), *extra]) == 0
         out[name] = np.loadtxt(path, delimiter=",", ndmin=2).reshape(-1, 10)
     acf = out["acf"]
     assert len(acf) > 0

@@ -112,10 +112,10 @@ def test_bench_command_ends_with_json_line(tmp_path: Path, capsys: pytest.Captur
     save_checkpoint(weights, VerifierNet(NetConfig(num_blocks=2)).eval(), {})
     frame = tmp_path / "f.png"
     cv2.imwrite(str(frame), np.full((120, 160, 3), 90, np.uint8))
-    assert main(["bench", "verifier", "--model", str(weights), "--frame", str(frame), "--repeats", "2",
+    assert main(["bench", "verifier", "--verifier-model", str(weights), "--frame", str(frame), "--repeats", "2",
                  "--results", str(tmp_path)]) == 0
     last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert set(last["ms_per_frame"]) == {"1", "5", "20", "50"} and last["threads"] == 2
     assert all(v > 0 for v in last["ms_per_frame"].values())
     record = json.loads((tmp_path / "verifier.json").read_text())
-    assert record["figures"] == last and f"--model {weights}" in record["command"]
+    assert record["figures"] == last and f"--verifier-model {weights}" in record["command"]

@@ -1,12 +1,17 @@
-"""``pdnav eval detect``: LAMR and recall of a detection file against ground truth (Caltech protocol)."""
+"""``pdnav eval detect`` (LAMR and recall of a detection file against ground truth, Caltech protocol) and
+``pdnav bench acf-small-people`` (ACF ms per frame without and with one upsampled octave)."""
 
 from __future__ import annotations
 
 import argparse
 import json
 
+from pdnav.cli.acf import add_bench_input
+from pdnav.cli.options import add_acf_model
+
 
 def register(groups: dict[str, argparse._SubParsersAction]) -> None:
+    """Add ``pdnav eval detect`` and ``pdnav bench acf-small-people``."""
     p = groups["eval"].add_parser(
         "detect",
         help="log-average miss rate of MOT-format detections (Caltech protocol)",
@@ -20,11 +25,11 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
     p.add_argument("--gt", required=True, help="MOT gt.txt, MOT sequence folder, or INRIA annotation folder")
     p.add_argument("--det", required=True, help="MOT det file: frame,-1,x,y,w,h,score,...")
     p.add_argument("--setting", choices=["near", "reasonable", "both"], default="both",
-                   help="near: gt height >= 100 px; reasonable: >= 50 px (default: both)")
+                   help="near: gt height >= 100 px; reasonable: >= 50 px")
     p.add_argument("--plot", default=None, help="write a miss-rate/FPPI plot to this PNG")
     p.add_argument("--ar", type=float, default=None,
                    help="aspect-ratio standardisation (Caltech dbEval's aspectRatio, e.g. 0.41): detections and "
-                        "counted gt get width AR x height about their centre before matching (default: off)")
+                        "counted gt get width AR x height about their centre before matching; None = off")
     p.add_argument("--perfect-rerank", action="store_true",
                    help="also report the bound for any rescoring of these boxes: every box matching a counted "
                         "person at IoU >= 0.5 ranked first")
@@ -36,9 +41,8 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
         description="Times detect() single-threaded with nOctUp=0 and nOctUp=1 on the same frames, alternating "
                     "frame by frame; ends with one JSON line.",
     )
-    b.add_argument("frames", nargs="?", default=None,
-                   help="frames (any pdnav detect INPUT); default: TUD-Stadtmitte of shared mot15")
-    b.add_argument("--model", default="default", help="ACF model (default: default)")
+    add_bench_input(b)
+    add_acf_model(b)
     b.add_argument("--limit", type=int, default=0, help="use only the first N frames (0 = all)")
     b.set_defaults(func=_bench_small)
 
@@ -69,18 +73,13 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _bench_small(args: argparse.Namespace) -> int:
+    from pdnav.cli.acf import _single_thread, bench_frames
     from pdnav_core.acf.detector import load_model_any
     from pdnav_core.bench.acf_small_people import compare_speed
-    from pdnav.cli.acf import BENCH_SEQUENCE, _single_thread
-    from pdnav_core.io.frames import iter_frames
-    from pdnav_core.paths import shared_path
 
     _single_thread()
-    source = args.frames or shared_path(*BENCH_SEQUENCE)
-    frames = [rgb for _, rgb in iter_frames(source)]
-    if args.limit:
-        frames = frames[: args.limit]
-    r = compare_speed(load_model_any(args.model), frames)
+    frames = bench_frames(args.input, args.limit)
+    r = compare_speed(load_model_any(args.acf_model), frames)
     h, w = frames[0].shape[:2]
     print(f"{r.frames} frames of {w}x{h}, one thread: nOctUp=0 {r.ms_normal:.2f} ms "
           f"({1000 / r.ms_normal:.1f} FPS), nOctUp=1 {r.ms_small:.2f} ms ({1000 / r.ms_small:.1f} FPS), "

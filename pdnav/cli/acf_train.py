@@ -1,58 +1,76 @@
-"""``pdnav train acf``: train the ACF pedestrian detector (toolbox acfTrain settings) and save it."""
+"""``pdnav train acf`` (train the ACF pedestrian detector, by default with the shipped model's recipe, and save it)
+and ``pdnav train acf-modify`` (a copy of a model with changed detection options)."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+from pdnav.cli.options import ACF_MODEL_HELP, shared_default
+
+if TYPE_CHECKING:
+    from pdnav_core.acf.train import TrainConfig
+
+#: Where the training images are under the shared data folder.
+POS_DIR = ("datasets", "inria", "train_pos_96x160")
+NEG_DIR = ("datasets", "negatives")
 
 
 def register(groups: dict[str, argparse._SubParsersAction]) -> None:
+    """Add ``pdnav train acf`` and ``pdnav train acf-modify``."""
     p = groups["train"].add_parser(
         "acf",
         help="train an ACF detector (4 boosting stages with hard-negative mining)",
         description=(
             "Train an ACF pedestrian detector as the toolbox's acfDemoInria does: positives = the INRIA 96x160 "
             "crops (mirrors included), negatives = person-free images, stages of 32/128/512/2048 depth-2 trees "
-            "with hard-negative mining between stages. The channel and tree options of the toolbox's Caltech "
-            "models are available (--shrink 2 --soft-bin 1 --color-smooth 0 --max-depth 5 --real-boost, plus "
-            "--ldcf 5,4 for LDCF). Writes the model (native npz) and its log PATH-stem_train.log."
+            "with hard-negative mining between stages. The defaults are the recipe of the shipped model "
+            "(pdnav_core/models/acf_default.npz); the toolbox's own settings are --n-neg 5000 --n-acc-neg 10000 "
+            "--neg-scales 1 --no-neg-flip --no-part-negatives --no-big-negatives. The channel and tree options "
+            "of the toolbox's Caltech models are available (--shrink 2 --soft-bin 1 --color-smooth 0 "
+            "--max-depth 5 --real-boost, plus --ldcf 5,4 for LDCF). Writes the model (native npz) and its log "
+            "PATH-stem_train.log."
         ),
     )
-    p.add_argument("--out", default="acf_model.npz", help="output model path (default: acf_model.npz)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
-    p.add_argument("--n-oct-up", type=int, default=0,
-                   help="upsampled pyramid octaves stored in the model (default: 0)")
-    p.add_argument("--n-weak", default="32,128,512,2048", help="trees per stage (default: 32,128,512,2048)")
-    p.add_argument("--n-neg", type=int, default=5000, help="negatives sampled per stage (default: 5000)")
-    p.add_argument("--n-acc-neg", type=int, default=10000, help="most negatives kept (default: 10000)")
-    p.add_argument("--n-per-neg", type=int, default=25, help="windows per negative image (default: 25)")
+    p.add_argument("--out", default="acf_model.npz", help="output model path")
+    p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument("--n-oct-up", type=int, default=0, help="upsampled pyramid octaves stored in the model")
+    p.add_argument("--n-weak", default="32,128,512,2048", help="trees per stage")
+    p.add_argument("--n-neg", type=int, default=10000, help="negatives sampled per stage")
+    p.add_argument("--n-acc-neg", type=int, default=20000, help="most negatives kept")
+    p.add_argument("--n-per-neg", type=int, default=25, help="windows per negative image")
     p.add_argument("--pos-dy", type=float, default=None,
-                   help="person centre offset (px) from the INRIA crop centre (default: the measured -2.4)")
+                   help="person centre offset (px) from the INRIA crop centre; None = the measured offset "
+                        "(pdnav_core.acf.windows.INRIA_CROP_DY)")
     p.add_argument("--pos-n-trn", type=int, default=1,
-                   help="positive jitter: translations per axis (toolbox pJitter.nTrn; default 1 = none)")
+                   help="positive jitter: translations per axis (toolbox pJitter.nTrn; 1 = none)")
     p.add_argument("--pos-m-trn", type=float, default=0.0,
-                   help="positive jitter: largest translation in crop pixels (pJitter.mTrn; default 0)")
-    p.add_argument("--part-negatives", action="store_true",
+                   help="positive jitter: largest translation in crop pixels (pJitter.mTrn)")
+    p.add_argument("--part-negatives", action=argparse.BooleanOptionalAction, default=True,
                    help="add head/torso and leg windows (IoU 0.49 with the person) of every crop as negatives")
-    p.add_argument("--big-negatives", action="store_true",
+    p.add_argument("--big-negatives", action=argparse.BooleanOptionalAction, default=True,
                    help="add the window of a box 1.45x the person (IoU 0.48) of every crop as a negative")
-    p.add_argument("--neg-flip", action="store_true", help="also mine the mirrored negative images")
-    p.add_argument("--neg-scales", default="1", help="negative images resized by these factors (default: 1)")
+    p.add_argument("--neg-flip", action=argparse.BooleanOptionalAction, default=True,
+                   help="also mine the mirrored negative images")
+    p.add_argument("--neg-scales", default="1,1.5", help="negative images resized by these factors")
     p.add_argument("--shrink", type=int, choices=(2, 4), default=4,
-                   help="channel cell size in pixels, also the histogram bin size (default: 4; Caltech models: 2)")
+                   help="channel cell size in pixels, also the histogram bin size (Caltech models: 2)")
     p.add_argument("--soft-bin", type=int, choices=(0, 1), default=0,
-                   help="pGradHist.softBin: 1 = bilinear spatial histogram binning (default: 0; Caltech models: 1)")
+                   help="pGradHist.softBin: 1 = bilinear spatial histogram binning (Caltech models: 1)")
     p.add_argument("--color-smooth", type=float, default=1.0,
-                   help="pColor.smooth: convTri radius on LUV before the gradients (default: 1; Caltech models: 0)")
+                   help="pColor.smooth: convTri radius on LUV before the gradients (Caltech models: 0)")
     p.add_argument("--max-depth", type=int, default=2,
-                   help="tree depth; 2 gives complete trees, deeper ones variable shapes (default: 2; Caltech: 5)")
+                   help="tree depth; 2 gives complete trees, deeper ones variable shapes (Caltech models: 5)")
     p.add_argument("--real-boost", action="store_true",
                    help="real AdaBoost (leaves output half log-odds) instead of discrete (Caltech models use it)")
     p.add_argument("--ldcf", default=None, metavar="W,N",
                    help="LDCF: learn N decorrelating WxW filters per channel from the positives (paper: 5,4; "
-                        "needs --shrink 2) (default: none, plain ACF)")
-    p.add_argument("--pos-dir", default="", help="INRIA 96x160 crops (default: shared inria/train_pos_96x160)")
-    p.add_argument("--neg-dir", default="", help="negative images (default: shared negatives/)")
+                        "needs --shrink 2); None = plain ACF")
+    p.add_argument("--pos-dir", default=shared_default(*POS_DIR),
+                   help="INRIA 96x160 crops (the default is under $PDNAV_SHARED)")
+    p.add_argument("--neg-dir", default=shared_default(*NEG_DIR),
+                   help="negative images (the default is under $PDNAV_SHARED)")
     p.set_defaults(func=_run)
 
     m = groups["train"].add_parser(
@@ -62,10 +80,12 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
                     "detection options; the trees are unchanged. --n-oct-up 1 adds one upsampled pyramid octave, "
                     "so the 100-px model also finds people down to ~50 px (about 3x slower).",
     )
-    m.add_argument("model", help="'default', a pdnav .npz or a toolbox .mat")
+    m.add_argument("acf_model", metavar="ACF_MODEL", help=ACF_MODEL_HELP)
     m.add_argument("--out", required=True, help="output .npz")
-    m.add_argument("--n-oct-up", type=int, default=None, help="upsampled pyramid octaves (toolbox nOctUp)")
-    m.add_argument("--casc-thr", type=float, default=None, help="soft-cascade rejection threshold (cascThr)")
+    m.add_argument("--n-oct-up", type=int, default=None,
+                   help="upsampled pyramid octaves (toolbox nOctUp); None = the model's")
+    m.add_argument("--casc-thr", type=float, default=None,
+                   help="soft-cascade rejection threshold (cascThr); None = the model's")
     m.set_defaults(func=_modify)
 
 
@@ -74,12 +94,10 @@ def log_path_for(model_path: Path) -> Path:
     return model_path.with_name(model_path.stem + "_train.log")
 
 
-def _run(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
+def train_config(args: argparse.Namespace) -> TrainConfig:
+    """The :class:`pdnav_core.acf.train.TrainConfig` of parsed ``pdnav train acf`` arguments."""
     from pdnav_core.acf.boost import TreeParams
-    from pdnav_core.acf.model import save_model
-    from pdnav_core.acf.train import TrainConfig, TrainLog, train_acf
+    from pdnav_core.acf.train import TrainConfig
     from pdnav_core.errors import ConfigError
 
     try:
@@ -93,15 +111,23 @@ def _run(args: argparse.Namespace) -> int:
     if ldcf is not None and len(ldcf) != 2:
         raise ConfigError(f"--ldcf must be W,N (filter width and count), got {args.ldcf!r}")
     extra = {} if args.pos_dy is None else {"pos_dy": args.pos_dy}
-    cfg = TrainConfig(**extra, pos_dir=args.pos_dir, neg_dir=args.neg_dir, seed=args.seed, n_weak=n_weak,
-                      n_neg=args.n_neg, n_acc_neg=args.n_acc_neg, n_per_neg=args.n_per_neg,
-                      n_oct_up=args.n_oct_up, pos_n_trn=args.pos_n_trn,
-                      pos_m_trn=args.pos_m_trn, part_negatives=args.part_negatives,
-                      big_negatives=args.big_negatives, neg_flip=args.neg_flip, neg_scales=neg_scales,
-                      shrink=args.shrink, soft_bin=args.soft_bin, color_smooth=args.color_smooth,
-                      discrete=not args.real_boost, ldcf=ldcf, tree=tree)
+    return TrainConfig(**extra, pos_dir=args.pos_dir, neg_dir=args.neg_dir, seed=args.seed, n_weak=n_weak,
+                       n_neg=args.n_neg, n_acc_neg=args.n_acc_neg, n_per_neg=args.n_per_neg,
+                       n_oct_up=args.n_oct_up, pos_n_trn=args.pos_n_trn,
+                       pos_m_trn=args.pos_m_trn, part_negatives=args.part_negatives,
+                       big_negatives=args.big_negatives, neg_flip=args.neg_flip, neg_scales=neg_scales,
+                       shrink=args.shrink, soft_bin=args.soft_bin, color_smooth=args.color_smooth,
+                       discrete=not args.real_boost, ldcf=ldcf, tree=tree)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from pdnav_core.acf.model import save_model
+    from pdnav_core.acf.train import TrainLog, train_acf
+
     log = TrainLog(echo=tqdm.write)
-    model = train_acf(cfg, log)
+    model = train_acf(train_config(args), log)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     save_model(out, model)
@@ -118,12 +144,12 @@ def _modify(args: argparse.Namespace) -> int:
     from pdnav_core.acf.model import save_model
     from pdnav_core.eval.small_people import with_n_oct_up
 
-    model = load_model_any(args.model)
+    model = load_model_any(args.acf_model)
     if args.n_oct_up is not None:
         model = with_n_oct_up(model, args.n_oct_up)
     if args.casc_thr is not None:
         model = replace(model, opts=replace(model.opts, casc_thr=float(args.casc_thr)))
-    model.info = {**model.info, "modified_from": str(args.model)}
+    model.info = {**model.info, "modified_from": str(args.acf_model)}
     save_model(args.out, model)
     print(f"wrote {args.out} (n_oct_up {model.opts.pyramid.n_oct_up}, casc_thr {model.opts.casc_thr})")
     return 0

@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 from typing import Any, Mapping
 
+from pdnav.cli.options import add_verifier_model
 from pdnav_core.bench.results import RESULTS_DIR
 
 #: Namespace entries that are the parser's, not the benchmark's settings.
@@ -16,7 +17,7 @@ _NOT_SETTINGS = ("func", "command", "target", "verbose", "results")
 
 def _add_results_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--results", type=Path, default=RESULTS_DIR, metavar="DIR",
-                        help=f"write figures, command and machine facts to DIR/<bench>.json (default: {RESULTS_DIR})")
+                        help="write figures, command and machine facts to DIR/<bench>.json")
 
 
 def _save(name: str, figures: Mapping[str, Any], args: argparse.Namespace) -> None:
@@ -45,7 +46,7 @@ def _bench_verifier(args: argparse.Namespace) -> int:
             image = read_rgb(shared_path("datasets", "mot15", "TUD-Stadtmitte", "img1", "000001.jpg"))
         except DataNotFoundError:
             image = np.random.default_rng(0).integers(0, 256, (480, 640, 3), dtype=np.uint8)
-    v = load_verifier(args.model, mode="paper", compile=not args.no_compile, backend=args.backend)
+    v = load_verifier(args.verifier_model, mode="paper", compile=not args.no_compile, backend=args.backend)
     res = bench_verifier(v, image, COUNTS, repeats=args.repeats)
     crops = bench_crops(image, COUNTS, repeats=args.repeats)
     cfg = v.net.config
@@ -98,28 +99,42 @@ def _bench_planner(args: argparse.Namespace) -> int:
 
 def register(groups: dict[str, argparse._SubParsersAction]) -> None:
     """Add ``pdnav bench verifier``, ``pdnav bench tracker`` and ``pdnav bench planner``."""
-    b = groups["bench"].add_parser("verifier", help="ms per frame at 1, 5, 20, 50 proposals; ends with a JSON line")
-    b.add_argument("--model", default="default", help="default | PATH.pt (default: default)")
+    b = groups["bench"].add_parser(
+        "verifier", help="ms per frame at 1, 5, 20, 50 proposals; ends with a JSON line",
+        description="Time the CNN verifier (crops included) on 1, 5, 20 and 50 random proposals of one image, "
+                    "and the crops alone; prints ms per frame, writes results/verifier.json and ends with one "
+                    "JSON line.")
+    add_verifier_model(b)
     b.add_argument("--frame", default=None,
-                   help="image the proposals are cut from (default: TUD-Stadtmitte frame 1, else a random image)")
-    b.add_argument("--repeats", type=int, default=30, help="timed frames per count (default: 30)")
-    b.add_argument("--threads", type=int, default=2, help="torch threads (default: 2)")
+                   help="image the proposals are cut from; None = TUD-Stadtmitte frame 1 under $PDNAV_SHARED, "
+                        "else a random image")
+    b.add_argument("--repeats", type=int, default=30, help="timed frames per count")
+    b.add_argument("--threads", type=int, default=2, help="torch threads")
     b.add_argument("--no-compile", action="store_true", help="eager PyTorch instead of the frozen TorchScript graph")
     b.add_argument("--backend", choices=("auto", "int8", "torch"), default="auto",
-                   help="auto: int8 ONNX when exported, else torch (default: auto)")
+                   help="auto: int8 ONNX when exported, else torch")
     _add_results_option(b)
     b.set_defaults(func=_bench_verifier)
 
-    b = groups["bench"].add_parser("tracker", help="ms per tracker update at 5, 20, 50 tracks")
-    b.add_argument("--frames", type=int, default=300, help="frames timed per size (default 300)")
-    b.add_argument("--association", choices=("nn", "nnjpda", "both"), default="both")
+    b = groups["bench"].add_parser(
+        "tracker", help="ms per tracker update at 5, 20, 50 tracks",
+        description="Time the world tracker's update with 5, 20 and 50 simulated walkers in a ceiling camera's "
+                    "view; prints median and p90 ms per update, writes results/tracker.json and ends with one "
+                    "JSON line.")
+    b.add_argument("--frames", type=int, default=300, help="frames timed per size")
+    b.add_argument("--association", choices=("nn", "nnjpda", "both"), default="both",
+                   help="data association timed: nn, nnjpda or both in turn")
     _add_results_option(b)
     b.set_defaults(func=_bench_tracker)
 
-    b = groups["bench"].add_parser("planner", help="replan time on a 400x400 map with walking people")
-    b.add_argument("--episodes", type=int, default=20, help="start/goal pairs (default: 20)")
-    b.add_argument("--replans", type=int, default=10, help="replans per episode (default: 10)")
-    b.add_argument("--people", type=int, default=10, help="people on the map (default: 10)")
-    b.add_argument("--seed", type=int, default=1, help="random seed (default: 1)")
+    b = groups["bench"].add_parser(
+        "planner", help="replan time on a 400x400 map with walking people",
+        description="Time the human-aware planner's replans on a 400x400-cell map with walking people, and the "
+                    "same replans without people; prints wall and CPU ms, writes results/planner.json and ends "
+                    "with one JSON line.")
+    b.add_argument("--episodes", type=int, default=20, help="start/goal pairs")
+    b.add_argument("--replans", type=int, default=10, help="replans per episode")
+    b.add_argument("--people", type=int, default=10, help="people on the map")
+    b.add_argument("--seed", type=int, default=1, help="random seed")
     _add_results_option(b)
     b.set_defaults(func=_bench_planner)

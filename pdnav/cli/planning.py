@@ -28,8 +28,11 @@ def _sim(args: argparse.Namespace) -> int:
 
 def register(groups: dict[str, argparse._SubParsersAction]) -> None:
     """Add ``pdnav sim``."""
-    sim = groups["top"].add_parser("sim", help="simulate the human-aware planner in a scenario; prints metrics")
-    sim.add_argument("--scenario", default="all", choices=(*SCENARIO_NAMES, "all"),
-                     help="scenario to run (default: all)")
+    sim = groups["top"].add_parser(
+        "sim", help="simulate the human-aware planner in a scenario; prints metrics",
+        description="Drive the simulated robot with the human-aware planner through closed-loop scenarios with "
+                    "standing or walking people; prints one JSON line of metrics per scenario (goal reached, "
+                    "closest distance to a person, time, path length).")
+    sim.add_argument("--scenario", default="all", choices=(*SCENARIO_NAMES, "all"), help="scenario to run")
     sim.add_argument("--plot", metavar="OUT.png", help="write a top-down plot (one file per scenario for 'all')")
     sim.set_defaults(func=_sim)

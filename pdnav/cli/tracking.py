@@ -7,48 +7,60 @@ import json
 import logging
 from pathlib import Path
 
+from pdnav.cli.options import ACF_MODEL_HELP, add_acf_model, add_input, add_verifier_options, load_verifier_of
+
 log = logging.getLogger(__name__)
 
 
 def register(groups: dict) -> None:
     """Add the tracking commands to the pdnav parser."""
-    p = groups["top"].add_parser("track", help="track people in a sequence, write MOTChallenge results")
-    p.add_argument("input", help="sequence folder (MOTChallenge layout: img1/, seqinfo.ini) or anything iter_frames reads")
+    p = groups["top"].add_parser(
+        "track", help="track people in a sequence, write MOTChallenge results",
+        description="Track the people of INPUT, from a MOTChallenge det file (--det) or from the project's "
+                    "detector (ACF + CNN verifier, as pdnav detect), in the image (--image-plane) or on the floor "
+                    "(--calibration), and write MOTChallenge results.")
+    add_input(p, "sequence folder (MOTChallenge layout: img1/, seqinfo.ini) or any pdnav detect INPUT")
     p.add_argument("--out", required=True,
                    help="results file: frame,id,x,y,w,h,1,-1,-1,-1 (confirmed tracks; in the first N frames, as in "
                         "SORT, also the tentative ones)")
-    p.add_argument("--det", help="MOTChallenge detections frame,id,x,y,w,h,score (default: run the project's "
-                                 "detector, ACF + CNN verifier, as pdnav detect does by default)")
-    p.add_argument("--model", default="default",
-                   help="ACF model when --det is not given: 'default' (shipped), a .npz or a toolbox .mat")
-    p.add_argument("--no-verifier", action="store_true",
-                   help="without --det: track the ACF proposals without the CNN verifier (as pdnav detect --no-verifier)")
+    p.add_argument("--det", help="MOTChallenge detections frame,id,x,y,w,h,score; None = run the project's "
+                                 "detector, ACF + CNN verifier, as pdnav detect does by default")
+    add_acf_model(p, ACF_MODEL_HELP + " (without --det)")
+    add_verifier_options(p, "without --det: track the ACF proposals without the CNN verifier "
+                            "(as pdnav detect --no-verifier)")
     p.add_argument("--image-plane", action="store_true", help="track boxes in pixels instead of people on the floor")
-    p.add_argument("--calib", help="calibration file (YAML/JSON) for floor tracking")
-    p.add_argument("--camera", help="camera id in --calib (default: the only one)")
-    p.add_argument("--association", choices=("nn", "nnjpda"), default="nn", help="data association (default nn)")
+    p.add_argument("--calibration", help="calibration file (YAML/JSON) for floor tracking")
+    p.add_argument("--camera", help="camera id in --calibration; None = the only one")
+    p.add_argument("--association", choices=("nn", "nnjpda"), default="nn", help="data association")
     p.add_argument("--min-score", type=float, default=None,
-                   help="ignore detections scoring below this (default: the preset's ACF threshold, 30)")
-    p.add_argument("--fps", type=float, default=None, help="frame rate (default: seqinfo.ini frameRate, else 25)")
+                   help="ignore detections scoring below this; None = the MOT preset's ACF threshold")
+    p.add_argument("--fps", type=float, default=None, help="frame rate; None = seqinfo.ini frameRate, else 25")
     p.add_argument("--coast", type=int, default=None,
-                   help="also report a confirmed track for up to this many frames without a detection "
-                        "(default: the MOT preset's 5)")
+                   help="also report a confirmed track for up to this many frames without a detection; None = the "
+                        "MOT preset's")
     p.set_defaults(func=_track)
 
-    e = groups["eval"].add_parser("track", help="MOTA, IDF1, MOTP, ID switches, MT/ML of MOT results (IoU 0.5)")
+    e = groups["eval"].add_parser(
+        "track", help="MOTA, IDF1, MOTP, ID switches, MT/ML of MOT results (IoU 0.5)",
+        description="Score MOTChallenge results against ground truth (py-motmetrics): MOTA, IDF1, MOTP, ID "
+                    "switches, mostly tracked / lost, false positives and misses; boxes matched by IoU, or people "
+                    "by floor distance with --world.")
     e.add_argument("--gt", required=True, help="ground truth gt.txt (or its sequence folder)")
     e.add_argument("--res", required=True, help="results file")
-    e.add_argument("--iou", type=float, default=0.5, help="match threshold (default 0.5)")
+    e.add_argument("--iou", type=float, default=0.5, help="match threshold")
     e.add_argument("--world", type=float, metavar="METRES", default=None,
                    help="match people by floor position (world columns 8, 9) within this distance instead of boxes")
     e.set_defaults(func=_eval)
 
-    c = groups["top"].add_parser("calib", help="make a static camera calibration from image<->floor point pairs")
+    c = groups["top"].add_parser(
+        "calib", help="make a static camera calibration from image<->floor point pairs",
+        description="Fit a static camera's calibration (floor homography, focal length estimated) to pairs of "
+                    "image points and their floor positions, and write it as a calibration file.")
     c.add_argument("pairs", help="CSV file, one pair per line: u,v,X,Y (pixels, floor metres); '#' lines ignored")
     c.add_argument("--out", required=True, help="calibration file to write (.yaml/.yml or .json)")
-    c.add_argument("--camera", default="camera0", help="camera id in the file (default camera0)")
-    c.add_argument("--size", default="640x480", help="image size WxH (default 640x480)")
-    c.add_argument("--max-reprojection", type=float, default=5.0, help="largest RMS reprojection error, px (default 5)")
+    c.add_argument("--camera", default="camera0", help="camera id in the file")
+    c.add_argument("--size", default="640x480", help="image size WxH")
+    c.add_argument("--max-reprojection", type=float, default=5.0, help="largest RMS reprojection error, px")
     c.set_defaults(func=_calib)
 
 
@@ -76,12 +88,8 @@ def _detections(args: argparse.Namespace):
     from pdnav_core.acf import load_detector
     from pdnav_core.io.frames import open_source
 
-    detector = load_detector(args.model)
-    verifier = None
-    if not args.no_verifier:
-        from pdnav_core.verifier import load_verifier
-
-        verifier = load_verifier("default")
+    detector = load_detector(args.acf_model)
+    verifier = load_verifier_of(args)
     for frame, rgb in open_source(args.input).frames():
         boxes = detector.detect(rgb)
         if verifier is not None:
@@ -117,9 +125,9 @@ def _track(args: argparse.Namespace) -> int:
         from pdnav_core.tracking.presets import MOT_MIN_SCORE
         from pdnav_core.tracking.world import WorldTracker
 
-        if not args.calib:
-            raise ConfigError("floor tracking needs --calib FILE (or use --image-plane)")
-        cals = load_calibrations(args.calib)
+        if not args.calibration:
+            raise ConfigError("floor tracking needs --calibration FILE (or use --image-plane)")
+        cals = load_calibrations(args.calibration)
         cam = args.camera or (next(iter(cals)) if len(cals) == 1 else None)
         if cam not in cals:
             raise ConfigError(f"--camera must name one of {sorted(cals)}")

@@ -12,6 +12,9 @@ import time
 from pathlib import Path
 from typing import Any
 
+from pdnav.cli.acf_train import NEG_DIR, POS_DIR
+from pdnav.cli.options import ACF_MODEL_HELP, add_acf_model, add_verifier_model, shared_default
+
 log = logging.getLogger("pdnav.verifier")
 
 DEFAULT_CACHE = Path("~/.cache/pdnav/verifier").expanduser()
@@ -19,81 +22,90 @@ DEFAULT_CACHE = Path("~/.cache/pdnav/verifier").expanduser()
 BACKBONE_DEFAULTS = {"lite0": (8, 6), "vgg16": (16, 5)}
 #: Training crops that calibrate the int8 export (seeded random sample of the training split).
 CALIBRATION_CROPS = 1000
+#: The MOT sequence the fused-mode rule is fitted on, under the shared data folder.
+FUSION_SEQUENCE = ("datasets", "mot15", "ETH-Bahnhof-first11")
 
 
 def register(groups: dict[str, argparse._SubParsersAction]) -> None:
-    p = groups["train"].add_parser("verifier", help="train the CNN verifier (INRIA positives + mined ACF negatives)")
+    """Add ``pdnav train verifier``, ``pdnav eval verifier`` and ``pdnav export verifier``."""
+    p = groups["train"].add_parser(
+        "verifier", help="train the CNN verifier (INRIA positives + mined ACF negatives)",
+        description="Train the CNN verifier: positives = the INRIA crops, negatives = proposals of an early ACF "
+                    "detector on person-free images (cached as a training set); then write the int8 ONNX export "
+                    "and fit the fused-mode rule on a MOT sequence. With --refit-fusion, only refit that rule.")
     p.add_argument("--backbone", choices=("lite0", "vgg16"), default="lite0",
-                   help="lite0: EfficientNet-Lite0 (fast default); vgg16: the paper's VGG-16 (default: lite0)")
+                   help="lite0: EfficientNet-Lite0 (fast); vgg16: the paper's VGG-16")
     p.add_argument("--num-blocks", type=int, default=None,
-                   help="lite0 only: blocks kept of 16 (default: 8, the shipped model; see README for 8 vs 11 vs 16)")
+                   help="lite0 only: blocks kept of 16; None = 8, the shipped model (see README for 8 vs 11 vs 16)")
     p.add_argument("--freeze", type=int, default=None,
-                   help="backbone stages kept frozen and cached (default: lite0 6 = stem + 5 blocks, vgg16 5 = all conv)")
+                   help="backbone stages kept frozen and cached; None = lite0 6 (stem + 5 blocks), vgg16 5 (all conv)")
     p.add_argument("--init-std", type=float, default=0.1,
-                   help="vgg16: std of the Gaussian init of the new FC layers (default: 0.1 = variance 0.01, paper)")
-    p.add_argument("--epochs", type=int, default=10, help="epochs (default: 10, paper)")
-    p.add_argument("--batch", type=int, default=100, help="minibatch (default: 100, paper)")
-    p.add_argument("--lr", type=float, default=1e-3, help="SGD learning rate (default: 0.001, paper)")
-    p.add_argument("--momentum", type=float, default=0.9, help="SGD momentum (default: 0.9, paper)")
-    p.add_argument("--weight-decay", type=float, default=0.0, help="SGD weight decay (default: 0)")
-    p.add_argument("--seed", type=int, default=0, help="seed of sampling, split, init and batches (default: 0)")
+                   help="vgg16: std of the Gaussian init of the new FC layers (0.1 = variance 0.01, the paper's)")
+    p.add_argument("--epochs", type=int, default=10, help="epochs (the paper's 10)")
+    p.add_argument("--batch", type=int, default=100, help="minibatch (the paper's 100)")
+    p.add_argument("--lr", type=float, default=1e-3, help="SGD learning rate (the paper's 0.001)")
+    p.add_argument("--momentum", type=float, default=0.9, help="SGD momentum (the paper's 0.9)")
+    p.add_argument("--weight-decay", type=float, default=0.0, help="SGD weight decay")
+    p.add_argument("--seed", type=int, default=0, help="seed of sampling, split, init and batches")
     p.add_argument("--train-subset", type=int, default=0,
-                   help="train on this many random training samples, 0 = all (default: 0)")
-    p.add_argument("--acf-model", default="default",
-                   help="ACF model that mines the negatives: default | PATH.npz | PATH.mat (default: default)")
+                   help="train on this many random training samples, 0 = all")
+    add_acf_model(p, "ACF model that mines the negatives and that the fused-mode rule is fitted with: 'default' "
+                     "(shipped), a pdnav .npz or a toolbox .mat")
     p.add_argument("--mine-trees", type=int, default=32,
-                   help="mine with the first N trees of that model, a not fully trained detector; 0 = all (default: 32)")
-    p.add_argument("--min-score", type=float, default=-1.0, help="lowest ACF score mined (default: -1)")
-    p.add_argument("--per-image", type=int, default=200, help="most negatives per image and per mirror (default: 200)")
-    p.add_argument("--num-negatives", type=int, default=12500, help="negatives kept (default: 12500, paper 12552)")
-    p.add_argument("--pos-dir", default=None, help="positive crops (default: shared inria/train_pos_96x160)")
-    p.add_argument("--neg-dir", default=None, help="person-free images (default: shared negatives)")
-    p.add_argument("--cache", default=str(DEFAULT_CACHE), help=f"training-set cache folder (default: {DEFAULT_CACHE})")
-    p.add_argument("--out", default=None, help="checkpoint folder (default: <cache>/runs/<backbone>-<time>)")
-    p.add_argument("--save", default=None, help="final weights file (default: <out>/verifier.pt)")
-    p.add_argument("--fusion-seq", default=None,
-                   help="MOT sequence to fit the fused-mode rule on (default: shared mot15/ETH-Bahnhof-first11)")
+                   help="mine with the first N trees of that model, a not fully trained detector; 0 = all")
+    p.add_argument("--min-score", type=float, default=-1.0, help="lowest ACF score mined")
+    p.add_argument("--per-image", type=int, default=200, help="most negatives per image and per mirror")
+    p.add_argument("--num-negatives", type=int, default=12500, help="negatives kept (the paper: 12552)")
+    p.add_argument("--pos-dir", default=shared_default(*POS_DIR),
+                   help="positive crops (the default is under $PDNAV_SHARED)")
+    p.add_argument("--neg-dir", default=shared_default(*NEG_DIR),
+                   help="person-free images (the default is under $PDNAV_SHARED)")
+    p.add_argument("--cache", default=str(DEFAULT_CACHE), help="training-set cache folder")
+    p.add_argument("--out", default=None, help="checkpoint folder; None = <cache>/runs/<backbone>-<time>")
+    p.add_argument("--save", default=None,
+                   help="final weights file; None = <out>/verifier.pt (with --refit-fusion: WEIGHTS itself)")
+    p.add_argument("--fusion-seq", default=shared_default(*FUSION_SEQUENCE),
+                   help="MOT sequence to fit the fused-mode rule on (the default is under $PDNAV_SHARED)")
     p.add_argument("--no-fusion", action="store_true", help="do not fit the fused-mode rule")
     p.add_argument("--fusion-form", choices=("veto", "two-sided"), default="veto",
-                   help="veto: the CNN can only lower ACF scores; two-sided: it can also raise them "
-                        "(default: veto, see README)")
+                   help="veto: the CNN can only lower ACF scores; two-sided: it can also raise them (see README)")
     p.add_argument("--default-mode", choices=("paper", "fused"), default="fused",
-                   help="decision mode stored as the weights' default (default: fused, measured better on TUD; see README)")
+                   help="verifier mode stored as the weights' default (see README for paper vs fused)")
     p.add_argument("--refit-fusion", default=None, metavar="WEIGHTS",
-                   help="no training: refit the fused-mode rule of WEIGHTS with --acf-model, write it to --save "
-                        "(default: WEIGHTS itself)")
-    p.add_argument("--threads", type=int, default=2, help="torch threads (default: 2)")
+                   help="no training: refit the fused-mode rule of WEIGHTS with --acf-model, write it to --save")
+    p.add_argument("--threads", type=int, default=2, help="torch threads")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)
 
-    e = groups["eval"].add_parser("verifier", help="accuracy / ROC AUC of verifier weights on a cached validation split")
-    e.add_argument("--model", default="default", help="default | PATH.pt (default: default)")
+    e = groups["eval"].add_parser(
+        "verifier", help="accuracy / ROC AUC of verifier weights on a cached validation split",
+        description="Accuracy and ROC AUC of verifier weights on the validation split of a cached training set; "
+                    "with --sequence instead, how well the ACF score and the CNN logit separate the ACF "
+                    "proposals on people from the rest on a MOT sequence.")
+    add_verifier_model(e)
     e.add_argument("--trainset", default=None,
-                   help="cached training-set folder (default: the one the model was trained on, under --cache)")
-    e.add_argument("--cache", default=str(DEFAULT_CACHE), help=f"training-set cache (default: {DEFAULT_CACHE})")
-    e.add_argument("--threads", type=int, default=2, help="torch threads (default: 2)")
+                   help="cached training-set folder; None = the one the weights were trained on, under --cache")
+    e.add_argument("--cache", default=str(DEFAULT_CACHE), help="training-set cache")
+    e.add_argument("--threads", type=int, default=2, help="torch threads")
     e.add_argument("--backend", choices=("torch", "int8"), default="torch",
-                   help="torch: the .pt network; int8: its .int8.onnx export (default: torch)")
+                   help="torch: the .pt network; int8: its .int8.onnx export")
     e.add_argument("--sequence", default=None, metavar="SEQ",
                    help="instead: ROC AUC of the ACF score and of the CNN logit among the ACF proposals of MOT "
                         "sequence SEQ (pedestrian = IoU >= 0.5 with a ground-truth person)")
-    e.add_argument("--acf-model", default="default", help="with --sequence: ACF model (default: default)")
+    add_acf_model(e, "with --sequence: the " + ACF_MODEL_HELP)
     e.set_defaults(func=cmd_eval)
 
-    x = groups["export"].add_parser("verifier", help="write the int8 ONNX export next to verifier weights")
-    x.add_argument("--model", default="default", help="default | PATH.pt (default: default)")
+    x = groups["export"].add_parser(
+        "verifier", help="write the int8 ONNX export next to verifier weights",
+        description="Write the int8 ONNX export (static quantisation) next to verifier weights, calibrated on "
+                    "random crops of a cached training set.")
+    add_verifier_model(x)
     x.add_argument("--trainset", default=None,
-                   help="cached training set whose crops calibrate the quantisation (default: the model's own)")
-    x.add_argument("--cache", default=str(DEFAULT_CACHE), help=f"training-set cache (default: {DEFAULT_CACHE})")
-    x.add_argument("--calibration", type=int, default=CALIBRATION_CROPS,
-                   help=f"training crops used for calibration (default: {CALIBRATION_CROPS})")
+                   help="cached training set whose crops calibrate the quantisation; None = the weights' own")
+    x.add_argument("--cache", default=str(DEFAULT_CACHE), help="training-set cache")
+    x.add_argument("--calibration-crops", type=int, default=CALIBRATION_CROPS,
+                   help="training crops that calibrate the quantisation")
     x.set_defaults(func=cmd_export)
-
-
-def _shared(*parts: str) -> Path:
-    from pdnav_core.paths import shared_path
-
-    return shared_path(*parts)
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -114,8 +126,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     cfg = TrainConfig(epochs=args.epochs, batch=args.batch, lr=args.lr, momentum=args.momentum,
                       weight_decay=args.weight_decay, freeze=freeze if args.freeze is None else args.freeze,
                       seed=args.seed, train_subset=args.train_subset)
-    pos_dir = Path(args.pos_dir) if args.pos_dir else _shared("datasets", "inria", "train_pos_96x160")
-    neg_dir = Path(args.neg_dir) if args.neg_dir else _shared("datasets", "negatives")
+    pos_dir, neg_dir = Path(args.pos_dir), Path(args.neg_dir)
     build = BuildConfig(seed=args.seed, num_negatives=args.num_negatives, per_image=args.per_image,
                         min_score=args.min_score)
     detector, det_sha, det_desc = early_acf_detector(args.acf_model, args.mine_trees)
@@ -166,7 +177,7 @@ def _fit_fusion(args: argparse.Namespace, net: Any, int8_file: Path, manifest: d
     from pdnav_core.verifier.runtime import OnnxRunner
     from pdnav_core.verifier.verifier import Verifier
 
-    seq = Path(args.fusion_seq) if args.fusion_seq else _shared("datasets", "mot15", "ETH-Bahnhof-first11")
+    seq = Path(args.fusion_seq)
     full_acf = early_acf_detector(args.acf_model, 0)[0]
     images = [neg_dir / name for name in manifest.get("val_negative_images", [])]
     verifier = Verifier(net, {}, runner=OnnxRunner(int8_file, threads=args.threads))
@@ -184,7 +195,7 @@ def _refit_fusion(args: argparse.Namespace) -> int:
     src = Path(args.refit_fusion)
     net, meta = load_checkpoint(src)
     data = load_cached(Path(args.cache).expanduser() / meta["trainset_key"])
-    neg_dir = Path(args.neg_dir) if args.neg_dir else _shared("datasets", "negatives")
+    neg_dir = Path(args.neg_dir)
     save = Path(args.save) if args.save else src
     onnx_file = _export(net, data, save, CALIBRATION_CROPS, args.seed)  # (re)made: the fit uses its logits
     meta["fusion"] = _fit_fusion(args, net, onnx_file, data.manifest, neg_dir)
@@ -233,9 +244,9 @@ def cmd_export(args: argparse.Namespace) -> int:
     from pdnav_core.verifier.network import load_checkpoint
     from pdnav_core.verifier.verifier import resolve_weights
 
-    weights = resolve_weights(args.model)
+    weights = resolve_weights(args.verifier_model)
     net, meta = load_checkpoint(weights)
-    out = _export(net, _model_trainset(args, meta), weights, args.calibration)
+    out = _export(net, _model_trainset(args, meta), weights, args.calibration_crops)
     print(json.dumps({"weights": str(weights), "int8": str(out), "bytes": out.stat().st_size}))
     return 0
 
@@ -259,7 +270,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     torch.set_num_threads(args.threads)
     if args.sequence:
         return _eval_on_sequence(args)
-    weights = resolve_weights(args.model)
+    weights = resolve_weights(args.verifier_model)
     net, meta = load_checkpoint(weights)
     data = _model_trainset(args, meta)
     t0 = time.perf_counter()
@@ -284,7 +295,7 @@ def _eval_on_sequence(args: argparse.Namespace) -> int:
     from pdnav_core.verifier.train import roc_auc
     from pdnav_core.verifier.verifier import load_verifier
 
-    verifier = load_verifier(args.model, mode="paper", backend=args.backend)
+    verifier = load_verifier(args.verifier_model, mode="paper", backend=args.backend)
     acf, logits, labels = labelled_proposals(load_detector(args.acf_model), verifier.logits, Path(args.sequence))
     res = {"sequence": str(args.sequence), "proposals": int(len(labels)), "pedestrians": int(labels.sum()),
            "auc_acf_score": roc_auc(acf, labels), "auc_cnn_logit": roc_auc(logits, labels), "backend": verifier.backend}
