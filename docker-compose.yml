@@ -42,7 +42,6 @@ services:
     command:
       - serve
       - ingest
-      - --input
       - /usr/share/doc/opencv-doc/examples/data/vtest.avi
       - --camera
       - cam0
@@ -68,7 +67,7 @@ services:
 
   planner:
     <<: *pdnav-service
-    # The same start and goal as `pdnav run` (services/pipeline.py DEMO_START, DEMO_GOAL).
+    # The same start and goal as `pdnav run` (pdnav/pipeline.py DEMO_START, DEMO_GOAL).
     command: [serve, planner, --map, pdnav_core/data/demo/vtest_map.yaml, "--start=-2.5,-5.0,1.2", "--goal=8.0,12.0"]
 
   viewer:

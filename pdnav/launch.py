@@ -57,7 +57,7 @@ class Launcher:
     def command(self, service: str, name: str, args: list[str]) -> list[str]:
         """The command line of one service instance connected to this router."""
         return [sys.executable, "-m", "pdnav.launch", str(os.getpid()), "serve", service, *args,
-                "--mode", "client", "--connect", self.endpoint, "--site", self.keys.site, "--instance", name]
+                "--zenoh-mode", "client", "--connect", self.endpoint, "--site", self.keys.site, "--instance", name]
 
     def start(self, service: str, args: list[str], name: str | None = None,
               env: dict[str, str] | None = None) -> subprocess.Popen:

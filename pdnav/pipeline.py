@@ -59,10 +59,10 @@ def _services(spec: PipelineSpec) -> list[tuple[str, str, list[str]]]:
     """(service, instance name, arguments) of every service but ingest."""
     out = []
     for i in range(spec.proposal_workers):
-        out.append(("proposal", f"proposal{i}", ["--model", spec.acf_model, "--workers", str(spec.proposal_workers),
-                                                 "--worker-index", str(i)]))
+        out.append(("proposal", f"proposal{i}", ["--acf-model", spec.acf_model, "--workers",
+                                                 str(spec.proposal_workers), "--worker-index", str(i)]))
     for i in range(spec.verifier_workers):
-        out.append(("verifier", f"verifier{i}", ["--model", spec.verifier_model, "--workers",
+        out.append(("verifier", f"verifier{i}", ["--verifier-model", spec.verifier_model, "--workers",
                                                  str(spec.verifier_workers), "--worker-index", str(i)]))
     out.append(("tracker", "tracker", ["--calibration", str(spec.calibration)]))
     out.append(("planner", "planner", ["--map", str(spec.map_yaml), "--start=" + ",".join(map(str, spec.start)),
@@ -73,7 +73,8 @@ def _services(spec: PipelineSpec) -> list[tuple[str, str, list[str]]]:
 
 
 def ingest_args(spec: PipelineSpec) -> list[str]:
-    args = ["--input", spec.input, "--camera", spec.camera, "--calibration", str(spec.calibration),
+    """The arguments of ``pdnav serve ingest`` that play ``spec``'s input."""
+    args = [spec.input, "--camera", spec.camera, "--calibration", str(spec.calibration),
             "--pace", spec.pace]
     if spec.fps:
         args += ["--fps", str(spec.fps)]

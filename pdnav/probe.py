@@ -6,7 +6,6 @@ Used by ``pdnav run`` (video + timing summary) and ``pdnav bench pipeline`` (fig
 
 from __future__ import annotations
 
-import argparse
 import threading
 import time
 from pathlib import Path
@@ -16,7 +15,7 @@ import numpy as np
 
 from pdnav_core.schema import Detections, Frame, Plan, RobotPose, ServiceStats, Tracks
 from pdnav_core.stream.hold import HoldBuffer
-from services.common import ServiceRuntime
+from services.common import ServiceRuntime, ZenohOptions
 
 MAX_HELD_FRAMES = 200
 
@@ -35,9 +34,8 @@ class Probe:
     def __init__(self, endpoint: str, site: str, video: Path | None = None, video_fps: float = 10.0,
                  calibration: str | None = None, map_yaml: str | None = None,
                  robot_xy: tuple[float, float] | None = None) -> None:
-        args = argparse.Namespace(instance="probe", site=site, prefix="pdnav", zenoh_config=None, mode="client",
-                                  connect=[endpoint], listen=None)
-        self.rt = ServiceRuntime("probe", args)
+        zenoh = ZenohOptions(instance="probe", site=site, prefix="pdnav", zenoh_mode="client", connect=(endpoint,))
+        self.rt = ServiceRuntime("probe", zenoh)
         self.lock = threading.Lock()
         self.arrivals: list[tuple[float, float, str, int]] = []  # (arrival, capture stamp, camera, seq)
         self.stage_times: dict[str, list[float]] = {}

@@ -8,14 +8,13 @@ Zenoh configuration, lowest to highest precedence:
   1. a JSON5 file: ``--zenoh-config PATH`` or the ``ZENOH_CONFIG`` environment variable;
   2. the environment: ``PDNAV_ZENOH_MODE`` (peer|client|router), ``PDNAV_ZENOH_CONNECT`` and
      ``PDNAV_ZENOH_LISTEN`` (comma-separated endpoints such as ``tcp/10.0.0.2:7447``);
-  3. the options ``--mode``, ``--connect``, ``--listen`` (repeatable).
+  3. the options ``--zenoh-mode``, ``--connect``, ``--listen`` (repeatable) of ZenohOptions.
 Multicast scouting is OFF unless the file sets ``scouting.multicast.enabled`` (or ``PDNAV_ZENOH_MULTICAST=1``):
 services find each other through explicit endpoints, so test runs and sites never see each other by accident.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 import os
@@ -25,6 +24,7 @@ import socket
 import threading
 import time
 from collections import defaultdict
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
@@ -33,6 +33,7 @@ import numpy as np
 
 from pdnav_core.errors import ConfigError, DataNotFoundError, PdnavError
 from pdnav_core.schema import Keys, SchemaError, ServiceStats
+from services.config import option
 
 ENV_CONFIG = "ZENOH_CONFIG"
 ENV_MODE = "PDNAV_ZENOH_MODE"
@@ -121,25 +122,55 @@ def token_exists(session: Any, key: str, timeout: float = 1.0) -> bool:
     return any(reply.ok is not None for reply in session.liveliness().get(key, timeout=timeout))
 
 
-def add_common_args(parser: argparse.ArgumentParser) -> None:
-    """The options every ``pdnav serve`` command shares (Zenoh, key layout, instance id)."""
-    g = parser.add_argument_group("zenoh and keys")
-    g.add_argument("--zenoh-config", metavar="PATH", help=f"Zenoh JSON5 config file (default: ${ENV_CONFIG})")
-    g.add_argument("--mode", choices=MODES, help=f"Zenoh mode (default: ${ENV_MODE}, the file's, else peer)")
-    g.add_argument("--connect", action="append", metavar="ENDPOINT",
-                   help=f"endpoint to connect to, e.g. tcp/127.0.0.1:7447; repeatable (default: ${ENV_CONNECT})")
-    g.add_argument("--listen", action="append", metavar="ENDPOINT",
-                   help=f"endpoint to listen on; repeatable (default: ${ENV_LISTEN})")
-    g.add_argument("--site", default=os.environ.get(ENV_SITE, "default"),
-                   help=f"site name, the second key level (default: ${ENV_SITE} or 'default')")
-    g.add_argument("--prefix", default=os.environ.get(ENV_PREFIX, "pdnav"),
-                   help=f"key prefix (default: ${ENV_PREFIX} or 'pdnav')")
-    g.add_argument("--instance", help="instance id in stats/liveliness keys (default: <host>-<pid>)")
-
-
 def default_instance() -> str:
     """``<hostname>-<pid>``, restricted to key-safe characters."""
     return re.sub(r"[^A-Za-z0-9_.\-]", "_", f"{socket.gethostname()}-{os.getpid()}")
+
+
+@dataclass
+class ZenohOptions:
+    """How a service reaches Zenoh and names its keys. The Zenoh settings are taken from a JSON5 file, then the
+    environment, then these options; multicast scouting is off unless the file or $PDNAV_ZENOH_MULTICAST turns
+    it on."""
+
+    zenoh_config: str | None = option(help=f"Zenoh JSON5 config file, from ${ENV_CONFIG}", metavar="PATH",
+                                      factory=lambda: os.environ.get(ENV_CONFIG))
+    zenoh_mode: str | None = option(help=f"Zenoh mode, from ${ENV_MODE}; unset: the file's, else peer",
+                                    choices=MODES, factory=lambda: os.environ.get(ENV_MODE))
+    connect: tuple[str, ...] = option(help=f"endpoint to connect to, e.g. tcp/127.0.0.1:7447; repeatable; from "
+                                           f"${ENV_CONNECT} (comma-separated)", metavar="ENDPOINT",
+                                      factory=lambda: tuple(_split(os.environ.get(ENV_CONNECT))))
+    listen: tuple[str, ...] = option(help=f"endpoint to listen on; repeatable; from ${ENV_LISTEN} (comma-separated)",
+                                     metavar="ENDPOINT", factory=lambda: tuple(_split(os.environ.get(ENV_LISTEN))))
+    site: str = option(help=f"site name, the second key level, from ${ENV_SITE}",
+                       factory=lambda: os.environ.get(ENV_SITE, "default"))
+    prefix: str = option(help=f"key prefix, from ${ENV_PREFIX}", factory=lambda: os.environ.get(ENV_PREFIX, "pdnav"))
+    instance: str = option(help="instance id in stats/liveliness keys: <host>-<pid>", factory=default_instance)
+
+    def session_config(self) -> dict[str, Any]:
+        """The Zenoh configuration these options give (zenoh_config_dict)."""
+        return zenoh_config_dict(self.zenoh_config, self.zenoh_mode, list(self.connect), list(self.listen))
+
+
+@dataclass
+class WaitOptions:
+    """Services that must be running (a liveliness token of each present) before the first message goes out."""
+
+    wait_for: str | None = option(None, "comma-separated services, e.g. proposal,verifier,tracker",
+                                  metavar="SERVICES")
+    wait_timeout: float = option(60.0, "seconds to wait for --wait-for")
+
+    def wait(self, rt: ServiceRuntime) -> None:
+        """Block until a liveliness token of every --wait-for service exists (ConfigError after --wait-timeout)."""
+        deadline = time.time() + self.wait_timeout
+        missing = {s for s in (self.wait_for or "").split(",") if s}
+        while missing and not rt.stop.is_set():
+            missing = {s for s in missing if not token_exists(rt.session, rt.keys.alive(s, "*"))}
+            if missing and time.time() > deadline:
+                raise ConfigError(f"{rt.service}: services not alive after {self.wait_timeout:.0f} s: "
+                                  f"{sorted(missing)}")
+            if missing:
+                time.sleep(0.2)
 
 
 # -------------------------------------------------------------------------------------------------- stats
@@ -221,14 +252,14 @@ class ServiceRuntime:
     and counted under its kind, any other exception is logged with its traceback and counted as
     ``internal``; the service keeps going either way."""
 
-    def __init__(self, service: str, args: argparse.Namespace) -> None:
+    def __init__(self, service: str, zenoh: ZenohOptions) -> None:
         self.service = service
-        self.instance = args.instance or default_instance()
-        self.keys = Keys(site=args.site, prefix=args.prefix)
+        self.instance = zenoh.instance
+        self.keys = Keys(site=zenoh.site, prefix=zenoh.prefix)
         self.stats = Stats()
         self.stop = threading.Event()
         self.log = logging.getLogger(f"pdnav.{service}")
-        cfg = zenoh_config_dict(args.zenoh_config, args.mode, args.connect, args.listen)
+        cfg = zenoh.session_config()
         self.session = open_session(cfg)
         self._subscribers: list[Any] = []
         self._threads: list[threading.Thread] = []

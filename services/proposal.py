@@ -8,32 +8,29 @@ the best-scoring ones, so that its message is not refused downstream.
 
 from __future__ import annotations
 
-import argparse
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
 from pdnav_core.errors import InputError
-from pdnav_core.schema import DEFAULT_MAX_BOXES, DEFAULT_MAX_PIXELS, Frame, Limits, Proposals
-from services.common import ServiceRuntime, add_common_args
-from services.workers import Share, StageOutput, add_worker_args
+from pdnav_core.schema import Frame, Limits, Proposals
+from services.common import ServiceRuntime, ZenohOptions
+from services.config import group, option
+from services.workers import LimitOptions, Share, StageOutput, WorkerOptions
 
 WARMUP_IMAGE = np.random.default_rng(0).integers(0, 255, (480, 640, 3), dtype=np.uint8)
 
 
-def add_limit_args(p: argparse.ArgumentParser) -> None:
-    """``--max-pixels`` and ``--max-boxes``: the bounds checked on every received message before any work."""
-    p.add_argument("--max-pixels", type=int, default=DEFAULT_MAX_PIXELS,
-                   help="refuse frames of more pixels (width x height, declared or in the JPEG header) before "
-                        f"decoding them (default: {DEFAULT_MAX_PIXELS} = 4096x2160)")
-    p.add_argument("--max-boxes", type=int, default=DEFAULT_MAX_BOXES,
-                   help=f"refuse messages with more boxes; a stage's own output keeps its best-scoring boxes up "
-                        f"to this (default: {DEFAULT_MAX_BOXES})")
+@dataclass
+class ProposalConfig:
+    """What ``pdnav serve proposal`` runs with."""
 
-
-def limits_from_args(args: argparse.Namespace) -> Limits:
-    """The Limits of ``add_limit_args`` options (ConfigError for a value below 1)."""
-    return Limits(max_pixels=args.max_pixels, max_boxes=args.max_boxes)
+    acf_model: str = option("default", "ACF detector: 'default' (the shipped model) or a model file (.npz, or a "
+                                       "toolbox .mat)")
+    limits: LimitOptions = group(LimitOptions, "input bounds")
+    workers: WorkerOptions = group(WorkerOptions, "worker share")
+    zenoh: ZenohOptions = group(ZenohOptions, "zenoh and keys")
 
 
 def best_boxes(boxes: np.ndarray, limits: Limits) -> tuple[np.ndarray, int]:
@@ -45,23 +42,14 @@ def best_boxes(boxes: np.ndarray, limits: Limits) -> tuple[np.ndarray, int]:
     return boxes[keep], cut
 
 
-def add_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--model", default="default",
-                   help="ACF detector: 'default' (the shipped model) or a model file, e.g. a toolbox .mat "
-                        "(default: default)")
-    add_limit_args(p)
-    add_worker_args(p)
-    add_common_args(p)
-
-
-def serve(args: argparse.Namespace) -> int:
+def serve(config: ProposalConfig) -> int:
     from pdnav_core.acf import load_detector
 
-    share = Share(args)
-    limits = limits_from_args(args)
-    detector = load_detector(args.model)
+    share = Share(config.workers)
+    limits = config.limits.limits()
+    detector = load_detector(config.acf_model)
     detector.detect(WARMUP_IMAGE)  # compiles the jitted kernels before the first real frame
-    rt = ServiceRuntime("proposal", args)
+    rt = ServiceRuntime("proposal", config.zenoh)
     share.follow(rt)
     output = StageOutput(rt, "proposals")
 
@@ -81,5 +69,5 @@ def serve(args: argparse.Namespace) -> int:
         timing = {"decode": t1 - t0, "acf": t2 - t1}
         output.publish(Proposals(frame.camera, frame.seq, frame.stamp, boxes, timing, skipped, frame), timing)
 
-    rt.consume(rt.keys.cam(args.camera, "frame"), on_frame, latest=share.ring)
+    rt.consume(rt.keys.cam(config.workers.camera, "frame"), on_frame, latest=share.ring)
     return rt.run()

@@ -9,46 +9,49 @@ always finishes the file (summary and footer), so the recording is complete and 
 
 from __future__ import annotations
 
-import argparse
 import time
+from dataclasses import dataclass
 
 from pdnav_core.recording import MESSAGE_ENCODINGS, RecordingWriter
-from services.common import ServiceRuntime, add_common_args
+from services.common import ServiceRuntime, ZenohOptions
+from services.config import group, option
 
 FIFO = 4096
 """Samples a key's handler may hold while the writer is busy (about 2 minutes of one camera's frames)."""
 
 
-def add_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("out", metavar="OUT.mcap", help="MCAP file to write (overwritten)")
-    p.add_argument("--keys", nargs="+", default=["**"], metavar="KEYEXPR",
-                   help="key expressions under <prefix>/<site>/ to record, e.g. 'cam/*/detections' tracks "
-                        "(default: ** = everything)")
-    p.add_argument("--encoding", choices=MESSAGE_ENCODINGS, default="msgpack",
-                   help="message encoding in the file: msgpack = the wire bytes unchanged; json = JSON with base64 "
-                        "binary fields, which Foxglove decodes (files about a third larger) (default: msgpack)")
-    p.add_argument("--duration", type=float, default=0.0,
-                   help="stop after this many seconds (default: 0 = until SIGINT/SIGTERM)")
-    add_common_args(p)
+@dataclass
+class RecorderConfig:
+    """What ``pdnav record`` runs with."""
+
+    out: str = option(help="MCAP file to write (overwritten)", positional=True, metavar="OUT.mcap")
+    keys: tuple[str, ...] = option(("**",), "key expressions under <prefix>/<site>/ to record, e.g. "
+                                            "'cam/*/detections' tracks; ** = everything", nargs="+",
+                                   metavar="KEYEXPR")
+    encoding: str = option("msgpack", "message encoding in the file: msgpack = the wire bytes unchanged; json = "
+                                      "JSON with base64 binary fields, which Foxglove decodes (files about a third "
+                                      "larger)", choices=MESSAGE_ENCODINGS)
+    duration: float = option(0.0, "stop after this many seconds; 0 = until SIGINT/SIGTERM")
+    zenoh: ZenohOptions = group(ZenohOptions, "zenoh and keys")
 
 
-def serve(args: argparse.Namespace) -> int:
-    rt = ServiceRuntime("recorder", args)
-    writer = RecordingWriter(args.out, rt.keys.root, args.encoding)
+def serve(config: RecorderConfig) -> int:
+    rt = ServiceRuntime("recorder", config.zenoh)
+    writer = RecordingWriter(config.out, rt.keys.root, config.encoding)
 
     def on_sample(key: str, payload: bytes) -> None:
         writer.write(key, payload, time.time())
         rt.stats.count("processed")
 
-    for expr in args.keys:
+    for expr in config.keys:
         rt.consume(f"{rt.keys.root}/{expr.strip('/')}", on_sample, fifo=FIFO)
-    end = time.time() + args.duration if args.duration > 0 else None
-    rt.log.info("recording %s to %s%s", ", ".join(args.keys), args.out,
-                f" for {args.duration:g} s" if end else " until stopped")
+    end = time.time() + config.duration if config.duration > 0 else None
+    rt.log.info("recording %s to %s%s", ", ".join(config.keys), config.out,
+                f" for {config.duration:g} s" if end else " until stopped")
     try:
         rt.run(until=(lambda: time.time() >= end) if end else None)
     finally:
         writer.close()
     total = sum(writer.counts.values())
-    print(f"recorded {total} messages on {len(writer.counts)} keys to {args.out}")
+    print(f"recorded {total} messages on {len(writer.counts)} keys to {config.out}")
     return 0

@@ -11,38 +11,46 @@ renumbered sources and wild sequence numbers (docs/WIRE_SCHEMA.md, "Time policy"
 
 from __future__ import annotations
 
-import argparse
 import threading
 import time
+from dataclasses import dataclass
 
 from pdnav_core.schema import CameraInfo, Detections, RobotPose, check_camera_key
 from pdnav_core.stream.tracking import LiveTracker
 from pdnav_core.tracking.params import WorldTrackerParams
-from services.common import ServiceRuntime, add_common_args
+from services.common import ServiceRuntime, ZenohOptions
+from services.config import group, option
 
 
-def add_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--calibration", help="calibration file of the cameras (else taken from cam/*/info)")
-    p.add_argument("--association", choices=("nn", "nnjpda"), default="nn",
-                   help="data association: nearest neighbour or NN-JPDA (default: nn)")
-    p.add_argument("--reorder-window", type=float, default=WorldTrackerParams.seq_window_s,
-                   help="seconds to wait for a missing frame of a camera before skipping it "
-                        f"(default: {WorldTrackerParams.seq_window_s:g})")
-    p.add_argument("--all-tracks", action="store_true", help="publish tentative tracks too (default: confirmed)")
-    p.add_argument("--max-future", type=float, default=0.5, metavar="S",
-                   help="refuse detections stamped more than S seconds ahead of this host's clock; a camera whose "
-                        "clock stepped is re-anchored after 5 agreeing messages (default: 0.5)")
-    add_common_args(p)
+@dataclass
+class TrackerConfig:
+    """What ``pdnav serve tracker`` runs with."""
+
+    calibration: str | None = option(None, "calibration file of the cameras; unset: taken from cam/*/info")
+    association: str = option("nn", "data association: nearest neighbour or NN-JPDA", choices=("nn", "nnjpda"))
+    reorder_window: float = option(WorldTrackerParams.seq_window_s, "seconds to wait for a missing frame of a "
+                                                                    "camera before skipping it")
+    all_tracks: bool = option(False, "publish tentative tracks too, not only confirmed ones")
+    max_future: float = option(0.5, "refuse detections stamped more than S seconds ahead of this host's clock; a "
+                                    "camera whose clock stepped is re-anchored after 5 agreeing messages",
+                               metavar="S")
+    zenoh: ZenohOptions = group(ZenohOptions, "zenoh and keys")
+
+    def __post_init__(self) -> None:
+        self.params()
+
+    def params(self) -> WorldTrackerParams:
+        """The tracker parameters these options set (ConfigError when invalid)."""
+        return WorldTrackerParams(association=self.association, max_future_s=self.max_future,
+                                  seq_window_s=self.reorder_window)
 
 
-def serve(args: argparse.Namespace) -> int:
+def serve(config: TrackerConfig) -> int:
     from pdnav_core.geometry.calibration import load_calibrations
 
-    calibrations = load_calibrations(args.calibration) if args.calibration else {}
-    params = WorldTrackerParams(association=args.association, max_future_s=args.max_future,
-                                seq_window_s=args.reorder_window)
-    live = LiveTracker(calibrations, params, confirmed_only=not args.all_tracks)
-    rt = ServiceRuntime("tracker", args)
+    calibrations = load_calibrations(config.calibration) if config.calibration else {}
+    live = LiveTracker(calibrations, config.params(), confirmed_only=not config.all_tracks)
+    rt = ServiceRuntime("tracker", config.zenoh)
     pub = rt.data_publisher(rt.keys.tracks)
     lock = threading.Lock()
     pose: dict[str, RobotPose] = {}

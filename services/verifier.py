@@ -10,47 +10,50 @@ the tracker's ``dropped`` is the exact end-to-end count.
 
 from __future__ import annotations
 
-import argparse
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
 from pdnav_core.schema import Detections, Proposals, SchemaError
-from services.common import ServiceRuntime, add_common_args
-from services.proposal import WARMUP_IMAGE, add_limit_args, limits_from_args
-from services.workers import Share, StageOutput, add_worker_args
+from services.common import ServiceRuntime, ZenohOptions
+from services.config import group, option
+from services.proposal import WARMUP_IMAGE
+from services.workers import LimitOptions, Share, StageOutput, WorkerOptions
 
 
-def add_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--model", default="default",
-                   help="verifier weights: 'default' (the shipped model) or a file (default: default)")
-    p.add_argument("--verifier-mode", choices=("paper", "fused"), default=None,
-                   help="paper: ACF threshold then CNN decides; fused: CNN and ACF scores combined "
-                        "(default: the checkpoint's measured best mode)")
-    p.add_argument("--threshold", type=float, default=None,
-                   help="keep detections scoring at least this (default: paper mode: the paper's ACF threshold "
-                        "40 before the CNN; fused mode: the fusion rule's 50%% point -c/a, in ACF units)")
-    p.add_argument("--threads", type=int, default=1,
-                   help="CPU threads of the network, torch or ONNX Runtime (default: 1: the other stages need the "
-                        "remaining cores)")
-    add_limit_args(p)
-    add_worker_args(p)
-    add_common_args(p)
+@dataclass
+class VerifierConfig:
+    """What ``pdnav serve verifier`` runs with."""
+
+    verifier_model: str = option("default", "verifier weights: 'default' (the shipped model) or a file (.pt)")
+    verifier_mode: str | None = option(None, "paper: ACF threshold then CNN decides; fused: CNN and ACF scores "
+                                             "combined; unset: the checkpoint's measured best mode",
+                                       choices=("paper", "fused"))
+    threshold: float | None = option(None, "keep detections scoring at least this; unset: paper mode: the paper's "
+                                           "ACF threshold 40 before the CNN; fused mode: the fusion rule's 50% "
+                                           "point -c/a, in ACF units")
+    threads: int = option(1, "CPU threads of the network, torch or ONNX Runtime (1: the other stages need the "
+                             "remaining cores)")
+    limits: LimitOptions = group(LimitOptions, "input bounds")
+    workers: WorkerOptions = group(WorkerOptions, "worker share", gap_patience=8)
+    """Fed by several proposal workers, its input may arrive out of order: a gap is a loss only 8 frames later."""
+    zenoh: ZenohOptions = group(ZenohOptions, "zenoh and keys")
 
 
-def serve(args: argparse.Namespace) -> int:
+def serve(config: VerifierConfig) -> int:
     import torch
 
     from pdnav_core.verifier import load_verifier
 
-    torch.set_num_threads(max(args.threads, 1))
-    share = Share(args, patience=8)
-    limits = limits_from_args(args)
-    verifier = load_verifier(args.model, mode=args.verifier_mode, threshold=args.threshold)
+    torch.set_num_threads(max(config.threads, 1))
+    share = Share(config.workers)
+    limits = config.limits.limits()
+    verifier = load_verifier(config.verifier_model, mode=config.verifier_mode, threshold=config.threshold)
     if verifier.threshold is None and verifier.mode == "fused":  # the tracker gets decisions, not a ranking
         verifier.threshold = verifier.fusion.even_odds_score()
     verifier.verify(WARMUP_IMAGE, np.array([[10.0, 10.0, 60.0, 120.0, 100.0]]))  # first call builds the graph
-    rt = ServiceRuntime("verifier", args)
+    rt = ServiceRuntime("verifier", config.zenoh)
     rt.log.info("verifier mode %s, keeping scores >= %s", verifier.mode, verifier.threshold)
     share.follow(rt)
     output = StageOutput(rt, "detections")
@@ -71,5 +74,5 @@ def serve(args: argparse.Namespace) -> int:
         output.publish(Detections(props.camera, props.seq, props.stamp, props.frame.width, props.frame.height, boxes,
                                   {**props.timing, **timing}, skipped), timing)
 
-    rt.consume(rt.keys.cam(args.camera, "proposals"), on_proposals, latest=share.ring)
+    rt.consume(rt.keys.cam(config.workers.camera, "proposals"), on_proposals, latest=share.ring)
     return rt.run()

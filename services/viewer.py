@@ -24,74 +24,81 @@ longest ago evicted), frame bytes (``--frame-memory``), service rows (display.MA
 
 from __future__ import annotations
 
-import argparse
 import time
+from dataclasses import dataclass
 from typing import Any
 
 from pdnav_core.errors import ConfigError
 from pdnav_core.stream.display import (DEFAULT_FRAME_MEMORY_MB, DEFAULT_MAX_CAMERAS, ViewerLimits, ViewerState,
                                        load_floor_map)
+from services.common import ServiceRuntime, ZenohOptions
+from services.config import group, option
 from services.viewer_http import DEFAULT_IDLE_TIMEOUT_S, DEFAULT_MAX_CONNECTIONS, HttpHooks, HttpPolicy, start_http
 
 
-def add_args(p: argparse.ArgumentParser) -> None:
-    from services.common import add_common_args
+@dataclass
+class ViewerConfig:
+    """What ``pdnav serve viewer`` runs with."""
 
-    p.add_argument("--port", type=int, default=8765, help="HTTP port (default: 8765; 0 = any free port)")
-    p.add_argument("--host", default="127.0.0.1",
-                   help="address to bind; 0.0.0.0 exposes the page to the network (default: 127.0.0.1)")
-    p.add_argument("--allow-host", action="append", default=[], metavar="NAME",
-                   help="also answer requests whose Host header names NAME (repeatable; '*' = any Host, which "
-                        "lets a DNS-rebinding web page read the viewer). Always answered: the --host name or "
-                        "address; bound to loopback also localhost, 127.0.0.1, ::1; bound to 0.0.0.0 or :: "
-                        "those, this machine's host names and any IP address. Others get 403 (default: none)")
-    p.add_argument("--idle-timeout", type=float, default=DEFAULT_IDLE_TIMEOUT_S,
-                   help="seconds an HTTP connection may send nothing (or stall mid-request) before it is "
-                        f"closed (default: {DEFAULT_IDLE_TIMEOUT_S:g})")
-    p.add_argument("--max-connections", type=int, default=DEFAULT_MAX_CONNECTIONS,
-                   help="HTTP connections served at once (a thread each); one more is answered 503 "
-                        f"(default: {DEFAULT_MAX_CONNECTIONS})")
-    p.add_argument("--max-cameras", type=int, default=DEFAULT_MAX_CAMERAS,
-                   help="cameras held at once; a new camera name past it evicts the camera heard of longest "
-                        f"ago, counted as cameras_evicted (default: {DEFAULT_MAX_CAMERAS})")
-    p.add_argument("--frame-memory", type=float, default=DEFAULT_FRAME_MEMORY_MB, metavar="MIB",
-                   help="MiB of frame bytes held over all cameras; past it the oldest frames of the camera "
-                        "holding most go (frames_evicted), and a frame larger than --frame-memory / "
-                        f"--max-cameras is refused (frame_memory) (default: {DEFAULT_FRAME_MEMORY_MB})")
-    p.add_argument("--map", help="ROS map_server YAML of the floor map to draw under the tracks (default: none, "
-                                 "a 1 m grid around what is shown)")
-    p.add_argument("--calibration", help="calibration file to place track ids in the camera images "
-                                         "(default: from cam/*/info)")
-    p.add_argument("--nice", type=int, default=10,
-                   help="lower the viewer's CPU priority by this much, so that on a busy machine the pipeline "
-                        "always goes first (default: 10; 0 = unchanged)")
-    add_common_args(p)
+    port: int = option(8765, "HTTP port; 0 = any free port")
+    host: str = option("127.0.0.1", "address to bind; 0.0.0.0 exposes the page to the network")
+    allow_host: tuple[str, ...] = option((), "also answer requests whose Host header names NAME (repeatable; '*' = "
+                                             "any Host, which lets a DNS-rebinding web page read the viewer). Always "
+                                             "answered: the --host name or address; bound to loopback also "
+                                             "localhost, 127.0.0.1, ::1; bound to 0.0.0.0 or :: those, this "
+                                             "machine's host names and any IP address. Others get 403",
+                                         metavar="NAME")
+    idle_timeout: float = option(DEFAULT_IDLE_TIMEOUT_S, "seconds an HTTP connection may send nothing (or stall "
+                                                         "mid-request) before it is closed")
+    max_connections: int = option(DEFAULT_MAX_CONNECTIONS, "HTTP connections served at once (a thread each); one "
+                                                           "more is answered 503")
+    max_cameras: int = option(DEFAULT_MAX_CAMERAS, "cameras held at once; a new camera name past it evicts the "
+                                                   "camera heard of longest ago, counted as cameras_evicted")
+    frame_memory: float = option(DEFAULT_FRAME_MEMORY_MB, "MiB of frame bytes held over all cameras; past it the "
+                                                          "oldest frames of the camera holding most go "
+                                                          "(frames_evicted), and a frame larger than --frame-memory "
+                                                          "/ --max-cameras is refused (frame_memory)", metavar="MIB")
+    map: str | None = option(None, "ROS map_server YAML of the floor map to draw under the tracks; unset: a 1 m "
+                                   "grid around what is shown")
+    calibration: str | None = option(None, "calibration file to place track ids in the camera images; unset: from "
+                                           "cam/*/info")
+    nice: int = option(10, "lower the viewer's CPU priority by this much, so that on a busy machine the pipeline "
+                           "always goes first; 0 = unchanged")
+    zenoh: ZenohOptions = group(ZenohOptions, "zenoh and keys")
+
+    def __post_init__(self) -> None:
+        self.limits()
+        self.http_policy()
+
+    def limits(self) -> ViewerLimits:
+        """What the viewer may hold (ConfigError when invalid)."""
+        return ViewerLimits(self.max_cameras, int(self.frame_memory * 2**20))
+
+    def http_policy(self) -> HttpPolicy:
+        """What the HTTP side accepts (ConfigError when invalid)."""
+        return HttpPolicy.for_bind(self.host, self.allow_host, self.idle_timeout, self.max_connections)
 
 
 # ---------------------------------------------------------------------------------------------- serve
-def serve(args: argparse.Namespace) -> int:
+def serve(config: ViewerConfig) -> int:
     import os
 
     import zenoh
 
-    from services.common import ServiceRuntime
-
-    if args.nice:
+    if config.nice:
         try:
-            os.nice(args.nice)
+            os.nice(config.nice)
         except OSError as exc:  # a negative increment needs privileges
-            raise ConfigError(f"viewer --nice {args.nice}: {exc}") from None
+            raise ConfigError(f"viewer --nice {config.nice}: {exc}") from None
 
-    floor_map, map_png = load_floor_map(args.map) if args.map else (None, None)
+    floor_map, map_png = load_floor_map(config.map) if config.map else (None, None)
     calibrations = {}
-    if args.calibration:
+    if config.calibration:
         from pdnav_core.geometry.calibration import load_calibrations
 
-        calibrations = load_calibrations(args.calibration)
-    limits = ViewerLimits(args.max_cameras, int(args.frame_memory * 2**20))
-    policy = HttpPolicy.for_bind(args.host, args.allow_host, args.idle_timeout, args.max_connections)
-    rt = ServiceRuntime("viewer", args)
-    state = ViewerState(rt.keys, floor_map, calibrations, limits, rt.stats.count)
+        calibrations = load_calibrations(config.calibration)
+    rt = ServiceRuntime("viewer", config.zenoh)
+    state = ViewerState(rt.keys, floor_map, calibrations, config.limits(), rt.stats.count)
     k = rt.keys
 
     def counted(handler: Any) -> Any:
@@ -123,7 +130,8 @@ def serve(args: argparse.Namespace) -> int:
 
     rt.every(0.5, count_cpu, "cpu")
     rt.watch_alive(k.alive("*", "*"), on_token)
-    server = start_http(state, args.host, args.port, map_png, policy, HttpHooks(rt.stats.count, rt.report))
+    server = start_http(state, config.host, config.port, map_png, config.http_policy(),
+                        HttpHooks(rt.stats.count, rt.report))
     host, port = server.server_address[:2]
     rt.log.info("viewer on http://%s:%d/ (keys under %s)", host, port, k.root)
     print(f"pdnav viewer: http://{host}:{port}/", flush=True)

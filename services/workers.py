@@ -1,5 +1,6 @@
 """What the per-frame stages (proposal, verifier) share: K workers splitting one stream by sequence number
-(the bookkeeping is pdnav_core.stream.share; here: the options, following the membership, the stats).
+(the bookkeeping is pdnav_core.stream.share; here: the options, following the membership, the stats), and
+the bounds both check on every message.
 
 Worker ``i`` of ``K`` (``--workers K --worker-index i``) processes exactly the frames with ``seq % K == i``,
 so K workers on one camera never process a frame twice, and, while they keep up, none is lost. A worker
@@ -17,56 +18,69 @@ in that window a frame may be taken twice or by nobody. Each change restarts the
 
 from __future__ import annotations
 
-import argparse
 import threading
 import time
 from collections import OrderedDict
+from dataclasses import dataclass
 from typing import Any, Sequence
 
 from pdnav_core.errors import ConfigError
-from pdnav_core.schema import MAX_CAMERAS, check_camera_key
+from pdnav_core.schema import DEFAULT_MAX_BOXES, DEFAULT_MAX_PIXELS, MAX_CAMERAS, Limits, check_camera_key
 from pdnav_core.stream.share import WorkerShare
 from services.common import ServiceRuntime
+from services.config import option
 
 JOIN_SETTLE_S = 0.5
 """With --workers auto: how long a worker joining running ones waits before it takes frames."""
 
 
-def add_worker_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--workers", type=_workers, default=1,
-                   help="K: how many workers share each camera stream, or 'auto' to follow the running instances "
-                        "of this service (default: 1)")
-    p.add_argument("--worker-index", type=int, default=0,
-                   help="i: this worker takes the frames with seq %% K == i (default: 0)")
-    p.add_argument("--ring", type=int, default=0,
-                   help="newest samples kept when behind (latest-wins; default: 2*K, 4 with --workers auto)")
-    p.add_argument("--camera", default="*", help="camera id to serve, or * for all (default: *)")
-    p.add_argument("--gap-patience", type=int, default=None, metavar="N",
-                   help="declare a frame of this worker's share lost once N later ones arrived (default: 0 for "
-                        "proposal, whose input is in order; 8 for verifier, fed by several proposal workers)")
+@dataclass
+class WorkerOptions:
+    """How this worker shares each camera stream with the other workers of its stage: worker i of K takes the
+    frames with seq % K == i; with --workers auto, K and i follow the running instances of the service."""
+
+    workers: int | str = option(1, "K: how many workers share each camera stream, or 'auto' to follow the running "
+                                   "instances of this service")
+    worker_index: int = option(0, "i: this worker takes the frames with seq % K == i")
+    ring: int = option(0, "newest samples kept when behind (latest-wins); 0 = 2*K, or 4 with --workers auto")
+    camera: str = option("*", "camera id to serve, or * for all")
+    gap_patience: int = option(0, "declare a frame of this worker's share lost once N later ones arrived (more "
+                                  "than 0 where several workers upstream may deliver out of order)", metavar="N")
+
+    def __post_init__(self) -> None:
+        if self.workers == "auto":
+            return
+        if isinstance(self.workers, str):
+            raise ConfigError(f"--workers: expected a number of workers or 'auto', got {self.workers!r}")
+        if self.workers < 1 or not 0 <= self.worker_index < self.workers:
+            raise ConfigError(f"--worker-index must be in [0, --workers), got {self.worker_index} of {self.workers}")
 
 
-def _workers(value: str) -> int | str:
-    if value == "auto":
-        return value
-    try:
-        return int(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of workers or 'auto', got {value!r}") from None
+@dataclass
+class LimitOptions:
+    """The bounds checked on every received message before any work is done on it."""
+
+    max_pixels: int = option(DEFAULT_MAX_PIXELS, "refuse frames of more pixels (width x height, declared or in the "
+                                                 "JPEG header; 4096x2160 = 8847360) before decoding them")
+    max_boxes: int = option(DEFAULT_MAX_BOXES, "refuse messages with more boxes; a stage's own output keeps its "
+                                               "best-scoring boxes up to this")
+
+    def __post_init__(self) -> None:
+        self.limits()
+
+    def limits(self) -> Limits:
+        """These bounds as the schema's Limits (ConfigError for a value below 1)."""
+        return Limits(max_pixels=self.max_pixels, max_boxes=self.max_boxes)
 
 
 class Share:
     """This worker's share of each camera stream (pdnav_core.stream.share) and the stats of what it missed."""
 
-    def __init__(self, args: argparse.Namespace, patience: int = 0) -> None:
-        """``patience``: the default of ``--gap-patience`` for this stage (see SeqGaps)."""
-        self.auto = args.workers == "auto"
-        if not self.auto and (args.workers < 1 or not 0 <= args.worker_index < args.workers):
-            raise ConfigError(f"--worker-index must be in [0, --workers), got {args.worker_index} of {args.workers}")
-        k = 1 if self.auto else args.workers
-        self.ring = args.ring or (4 if self.auto else 2 * k)
-        self.ledger = WorkerShare(k, 0 if self.auto else args.worker_index,
-                                  patience if args.gap_patience is None else args.gap_patience)
+    def __init__(self, options: WorkerOptions) -> None:
+        self.auto = options.workers == "auto"
+        k = 1 if self.auto else int(options.workers)
+        self.ring = options.ring or (4 if self.auto else 2 * k)
+        self.ledger = WorkerShare(k, 0 if self.auto else options.worker_index, options.gap_patience)
 
     def follow(self, rt: ServiceRuntime) -> None:
         """With ``--workers auto``, keep K and i equal to the membership of ``rt``'s service (no-op otherwise)."""

@@ -6,7 +6,6 @@ the same output for a real frame after each kind of refusal."""
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import subprocess
@@ -214,11 +213,11 @@ def test_proposal_stage_keeps_its_best_boxes_up_to_the_limit() -> None:
 
 
 def test_refusals_are_counted_by_reason_and_the_service_goes_on() -> None:
-    from services.common import ServiceRuntime
+    from services.common import ServiceRuntime, ZenohOptions
 
-    args = argparse.Namespace(instance="bounds", site=f"bounds{os.getpid()}", prefix="pdnav", zenoh_config=None,
-                              mode="peer", connect=None, listen=["tcp/127.0.0.1:0"])
-    rt = ServiceRuntime("proposal", args)
+    zenoh = ZenohOptions(instance="bounds", site=f"bounds{os.getpid()}", prefix="pdnav", zenoh_mode="peer",
+                         listen=("tcp/127.0.0.1:0",))
+    rt = ServiceRuntime("proposal", zenoh)
     try:
         big = _with_size(_jpeg(64, 64), 8000, 8000)
         bad = [

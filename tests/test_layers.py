@@ -14,9 +14,10 @@ REPO = Path(__file__).resolve().parents[1]
 
 FORBIDDEN = {
     "pdnav_core": ("services", "pdnav", "zenoh"),
-    "services": ("pdnav",),
+    "services": ("pdnav", "argparse"),
 }
-"""Package -> the top-level packages its modules must never import."""
+"""Package -> the top-level packages its modules must never import (services take typed configs: only the app
+parses arguments)."""
 
 
 def imported_packages(path: Path) -> set[str]:

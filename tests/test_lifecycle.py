@@ -113,7 +113,7 @@ def test_unopenable_files_exit_nonzero_naming_the_file(tmp_path: Path) -> None:
     cases = {empty: "no decodable frames", garbage: "cannot open video", tmp_path / "missing.mp4": "not found",
              tmp_path / "no_images": "no images"}
     for path, reason in cases.items():
-        proc = _ingest(["--input", str(path), "--pace", "max"])
+        proc = _ingest([str(path), "--pace", "max"])
         assert proc.returncode == 2, (path, proc.returncode, proc.stderr[-2000:])
         assert reason in proc.stderr and str(path) in proc.stderr, proc.stderr[-2000:]
 
@@ -178,7 +178,7 @@ def test_http_stream_that_drops_is_reopened_and_frames_flow_again(tmp_path: Path
                                                 lambda s: frames.append(Frame.decode(s.payload.to_bytes())))
             probe = Probe(launcher.endpoint, site)
             try:
-                launcher.start("ingest", ["--input", server.url, "--camera", "live", "--pace", "max",
+                launcher.start("ingest", [server.url, "--camera", "live", "--pace", "max",
                                           "--reconnect-delay", "0.2"])
 
                 def bright() -> int:
@@ -208,7 +208,7 @@ def test_live_source_gives_up_after_n_tries_with_nonzero_exit(tmp_path: Path) ->
     dead_url = f"http://127.0.0.1:{free_port()}/stream.mjpg"
     with Launcher(tmp_path / "logs", site=f"giveup{os.getpid()}") as launcher:
         for name, source in (("ingest_url", dead_url), ("ingest_dev", "97")):
-            launcher.start("ingest", ["--input", source, "--camera", name, "--reconnect-tries", "3",
+            launcher.start("ingest", [source, "--camera", name, "--reconnect-tries", "3",
                                       "--reconnect-delay", "0.05"], name)
         for name, source in (("ingest_url", dead_url), ("ingest_dev", "97")):
             assert launcher.procs[name].wait(60) == 2
@@ -270,7 +270,7 @@ def test_services_die_with_a_killed_pdnav_run(tmp_path: Path) -> None:
         writer.write(np.full((240, 320, 3), i % 200, np.uint8))
     writer.release()
     port = free_port()
-    cmd = [sys.executable, "-m", "pdnav.cli.main", "run", "--input", str(video), "--out-dir",
+    cmd = [sys.executable, "-m", "pdnav.cli.main", "run", str(video), "--out-dir",
            str(tmp_path / "demo"), "--no-video", "--viewer-port", str(port)]
     run = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     children: dict[int, str] = {}

@@ -165,7 +165,7 @@ def test_two_hosts_track_end_to_end_and_survive_a_link_outage(hosts, shared):
     wait_for(lambda: "ready" in monitor.text(), 15, what="monitor")
 
     def ingest(camera: str, seq: Path) -> list[str]:
-        return _pdnav("serve", "ingest", "--input", str(seq), "--camera", camera, "--calibration", calibration,
+        return _pdnav("serve", "ingest", str(seq), "--camera", camera, "--calibration", calibration,
                       "--calibration-camera", "cam0", "--fps", str(FPS), "--loop",
                       "--wait-for", "proposal,verifier,tracker", "--wait-timeout", "120")
 

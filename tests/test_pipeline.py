@@ -50,8 +50,8 @@ def test_pipeline_survives_verifier_kill_and_bad_frames(tmp_path: Path, shared: 
     tud = require_path(shared / "datasets" / "mot15" / "TUD-Stadtmitte")
     site = f"pipe{os.getpid()}"
     services = {
-        "proposal0": ("proposal", ["--model", acf]),
-        "verifier0": ("verifier", ["--model", verifier]),
+        "proposal0": ("proposal", ["--acf-model", acf]),
+        "verifier0": ("verifier", ["--verifier-model", verifier]),
         "tracker": ("tracker", ["--calibration", str(DEMO_DIR / "tud_stadtmitte_calibration.yaml")]),
         "planner": ("planner", ["--map", str(DEMO_DIR / "tud_stadtmitte_map.yaml"), "--start=2,1,0", "--goal=18,12"]),
     }
@@ -62,7 +62,7 @@ def test_pipeline_survives_verifier_kill_and_bad_frames(tmp_path: Path, shared: 
         probe = Probe(launcher.endpoint, site)
         try:
             launcher.wait_alive(list(services), timeout=120)
-            launcher.start("ingest", ["--input", str(tud), "--calibration",
+            launcher.start("ingest", [str(tud), "--calibration",
                                       str(DEMO_DIR / "tud_stadtmitte_calibration.yaml"), "--fps", "6", "--loop"])
             assert wait_until(lambda: probe.tracked() >= 10, 60), "no tracks from the running pipeline"
 
@@ -89,7 +89,7 @@ def test_pipeline_survives_verifier_kill_and_bad_frames(tmp_path: Path, shared: 
             time.sleep(2.0)
             for name in ("ingest", "proposal0", "tracker", "planner"):
                 assert launcher.procs[name].poll() is None, f"{name} died after the verifier was killed"
-            launcher.start("verifier", ["--model", verifier], "verifier0")
+            launcher.start("verifier", ["--verifier-model", verifier], "verifier0")
             launcher.wait_alive(["verifier0"], timeout=120)
             restarted = time.time()
             assert wait_until(lambda: _tracks_after(probe, restarted) >= 5, 60), "no tracks after the restart"
@@ -117,7 +117,7 @@ def test_pdnav_run_writes_video_and_timing(tmp_path: Path, shared: Path) -> None
     acf, verifier = _models()
     tud = require_path(shared / "datasets" / "mot15" / "TUD-Stadtmitte")
     out = tmp_path / "demo"
-    cmd = [sys.executable, "-m", "pdnav.cli.main", "run", "--input", str(tud), "--out-dir", str(out),
+    cmd = [sys.executable, "-m", "pdnav.cli.main", "run", str(tud), "--out-dir", str(out),
            "--max-frames", "40", "--acf-model", acf, "--verifier-model", verifier, "--no-viewer",
            "--calibration", str(DEMO_DIR / "tud_stadtmitte_calibration.yaml"),
            "--map", str(DEMO_DIR / "tud_stadtmitte_map.yaml"), "--start=2,1,0", "--goal=18,12"]

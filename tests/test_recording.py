@@ -241,7 +241,7 @@ def test_replay_of_an_empty_recording_ends_cleanly(tmp_path, capsys):
     router = open_router(endpoint)
     try:
         t0 = time.time()
-        assert main(["replay", str(path), "--mode", "client", "--connect", endpoint, "--site", "rec"]) == 0
+        assert main(["replay", str(path), "--zenoh-mode", "client", "--connect", endpoint, "--site", "rec"]) == 0
         assert time.time() - t0 < 10
     finally:
         router.close()
@@ -288,7 +288,7 @@ class TrackLog:
 
 
 def _cli(launcher: Launcher, *args: str) -> list[str]:
-    return [sys.executable, "-m", "pdnav.cli.main", *args, "--mode", "client", "--connect", launcher.endpoint,
+    return [sys.executable, "-m", "pdnav.cli.main", *args, "--zenoh-mode", "client", "--connect", launcher.endpoint,
             "--site", launcher.keys.site]
 
 
@@ -308,7 +308,7 @@ def test_record_live_pipeline_then_replay_into_tracker_and_planner_gives_the_sam
         live = TrackLog(launcher.session, launcher.keys)
         detector = GtDetector(launcher.session, launcher.keys, sequence)
         # 150 frames at 15 fps: 10 s of pipeline
-        launcher.start("ingest", ["--input", str(sequence), "--camera", "cam0", "--calibration", str(CALIBRATION),
+        launcher.start("ingest", [str(sequence), "--camera", "cam0", "--calibration", str(CALIBRATION),
                                   "--pace", "realtime", "--fps", "15", "--max-frames", "150"])
         wait_until(lambda: launcher.procs["ingest"].poll() is not None, 60, "ingest to play 150 frames")
         _drain(live, idle=1.5)
@@ -366,7 +366,7 @@ def test_record_with_duration_stops_by_itself_and_finishes_the_file(tmp_path, ca
     out = tmp_path / "short.mcap"
     try:
         t0 = time.time()
-        assert main(["record", str(out), "--duration", "2.5", "--keys", "stats/**", "--mode", "client",
+        assert main(["record", str(out), "--duration", "2.5", "--keys", "stats/**", "--zenoh-mode", "client",
                      "--connect", endpoint, "--site", "rec", "--instance", "r0"]) == 0
         took = time.time() - t0
     finally:

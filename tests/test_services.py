@@ -135,19 +135,18 @@ def test_tracks_follow_the_walker(tmp_path: Path) -> None:
 def test_a_service_is_alive_only_once_it_receives() -> None:
     """A service's liveliness token is declared by ``run``, after its consumers: not before, and a message
     published the moment the token appears is processed (no waiting for the subscription)."""
-    import argparse
     import threading
 
-    from services.common import ServiceRuntime, free_port, open_router, token_exists
+    from services.common import ServiceRuntime, ZenohOptions, free_port, open_router, token_exists
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     router = open_router(endpoint)
     try:
         for attempt in range(3):
             name = f"r{attempt}"
-            args = argparse.Namespace(instance=name, site=f"ready{os.getpid()}", prefix="pdnav", zenoh_config=None,
-                                      mode="client", connect=[endpoint], listen=None)
-            rt = ServiceRuntime("ready", args)
+            zenoh = ZenohOptions(instance=name, site=f"ready{os.getpid()}", prefix="pdnav", zenoh_mode="client",
+                                 connect=(endpoint,))
+            rt = ServiceRuntime("ready", zenoh)
             got: list[bytes] = []
             rt.consume(rt.keys.goal, lambda _key, payload: got.append(payload))
             alive = threading.Event()
@@ -185,6 +184,40 @@ def test_zenoh_config_precedence(tmp_path: Path) -> None:
         zenoh_config_dict(path=bad, env={})
 
 
+def test_service_command_lines_give_their_configs(monkeypatch, capsys) -> None:
+    """``pdnav serve <service>`` is generated from the service's config: with no option given it is the config's
+    own defaults (the verifier's worker share included), each option sets its field, a repeated option replaces
+    the default from the environment, and a value the config refuses exits 2 before any session opens."""
+    from pdnav.cli.config_args import config_from_args
+    from pdnav.cli.main import build_parser, main
+    from pdnav.cli.serve import SERVICES
+
+    monkeypatch.setenv("PDNAV_ZENOH_CONNECT", "tcp/10.0.0.9:7447")
+    parser = build_parser()
+    required = {"ingest": {"input": "in.mp4"}, "planner": {"map": "map.yaml"}}
+    argv = {"ingest": ["in.mp4"], "planner": ["--map", "map.yaml"]}
+    for name, (config, _serve, _help) in SERVICES.items():
+        got = config_from_args(config, parser.parse_args(["serve", name, *argv.get(name, [])]))
+        assert got == config(**required.get(name, {})), name
+    verifier = config_from_args(SERVICES["verifier"][0], parser.parse_args(
+        ["serve", "verifier", "--verifier-model", "w.pt", "--verifier-mode", "fused", "--workers", "auto",
+         "--zenoh-mode", "client", "--connect", "tcp/10.0.0.1:7447", "--connect", "tcp/10.0.0.2:7447"]))
+    assert (verifier.verifier_model, verifier.verifier_mode, verifier.workers.workers) == ("w.pt", "fused", "auto")
+    assert verifier.workers.gap_patience == 8 and verifier.zenoh.zenoh_mode == "client"
+    assert verifier.zenoh.connect == ("tcp/10.0.0.1:7447", "tcp/10.0.0.2:7447")
+    assert config_from_args(SERVICES["tracker"][0], parser.parse_args(["serve", "tracker"])).zenoh.connect == (
+        "tcp/10.0.0.9:7447",)
+    planner = config_from_args(SERVICES["planner"][0], parser.parse_args(
+        ["serve", "planner", "--map", "m.yaml", "--start=1,2", "--goal=3,4.5"]))
+    assert (planner.start, planner.goal) == ((1.0, 2.0), (3.0, 4.5))
+    for bad, message in ((["proposal", "--workers", "2", "--worker-index", "2"], "--worker-index must be in"),
+                         (["proposal", "--workers", "many"], "expected a number of workers or 'auto'"),
+                         (["planner", "--map", "m.yaml", "--start=1,2,3,4"], "--start: expected 2 or 3"),
+                         (["ingest", "in.mp4", "--jpeg-quality", "0"], "--jpeg-quality must be 1-100")):
+        assert main(["serve", *bad]) == 2, bad
+        assert message in capsys.readouterr().err, bad
+
+
 def test_goal_message_is_plain_msgpack() -> None:
     """What the outside client sends is exactly what the planner decodes."""
     raw = msgpack.packb({"v": 1, "type": "goal", "stamp": 1.0, "x": 8.0, "y": 12})
@@ -218,8 +251,8 @@ def test_ingest_folder_and_video_with_a_corrupt_image(tmp_path: Path) -> None:
             launcher.session.declare_subscriber(launcher.keys.cam("*", kind),
                                                 lambda s, sink=sink: sink.append(s.payload.to_bytes()))
         common = ["--pace", "max", "--calibration", str(DEMO_CALIBRATION), "--calibration-camera", "cam0"]
-        launcher.start("ingest", ["--input", str(folder), "--camera", "folder", *common], "ingest_folder")
-        launcher.start("ingest", ["--input", str(video), "--camera", "video", "--encoding", "bgr8", *common],
+        launcher.start("ingest", [str(folder), "--camera", "folder", *common], "ingest_folder")
+        launcher.start("ingest", [str(video), "--camera", "video", "--encoding", "bgr8", *common],
                        "ingest_video")
         for name in ("ingest_folder", "ingest_video"):
             assert launcher.procs[name].wait(60) == 0, (tmp_path / "logs" / f"{name}.log").read_text()
@@ -235,20 +268,19 @@ def test_ingest_folder_and_video_with_a_corrupt_image(tmp_path: Path) -> None:
 def test_worker_share_counts_only_its_own_losses() -> None:
     """A verifier (patience 8) whose input skips numbers the proposal stage already reported lost does not
     count them again, but does count the ones it lost itself; K=2 workers split the stream by parity."""
-    import argparse
     from types import SimpleNamespace
 
     from services.common import Stats
-    from services.workers import Share
+    from services.workers import Share, WorkerOptions
 
     rt = SimpleNamespace(stats=Stats())
-    share = Share(argparse.Namespace(workers=1, worker_index=0, ring=0, gap_patience=None), patience=8)
+    share = Share(WorkerOptions(gap_patience=8))
     assert share.account(rt, "c", 0, time.time()) == []
     assert share.account(rt, "c", 3, time.time(), known=[1]) == [1]  # 1 reported upstream, 2 lost here
     for seq in range(4, 12):
         share.account(rt, "c", seq, time.time())
     assert rt.stats.counters["dropped"] == 1  # only 2, declared once 8 later frames arrived
-    pair = [Share(argparse.Namespace(workers=2, worker_index=i, ring=0, gap_patience=None)) for i in (0, 1)]
+    pair = [Share(WorkerOptions(workers=2, worker_index=i)) for i in (0, 1)]
     assert [[s for s in range(6) if w.owns(s)] for w in pair] == [[0, 2, 4], [1, 3, 5]]
 
 
@@ -274,7 +306,7 @@ def test_two_proposal_workers_share_a_stream(tmp_path: Path) -> None:
         for i in (0, 1):
             launcher.start("proposal", ["--workers", "2", "--worker-index", str(i)], f"proposal{i}")
         launcher.wait_alive(["proposal0", "proposal1"], timeout=120)
-        launcher.start("ingest", ["--input", str(folder), "--fps", "6"])
+        launcher.start("ingest", [str(folder), "--fps", "6"])
         assert launcher.procs["ingest"].wait(60) == 0
         assert wait_until(lambda: len(got) >= 24, 20), f"only {len(got)} of 24 frames came out"
     seqs = sorted(Proposals.decode(b).seq for b in got)

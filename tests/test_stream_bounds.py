@@ -4,9 +4,9 @@ skip numbers far from the stream are not remembered, and the tracker refuses cal
 
 from __future__ import annotations
 
-import argparse
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import msgpack
 import numpy as np
@@ -18,7 +18,7 @@ from pdnav_core.schema import (MAX_CAMERAS, MAX_LIST_ITEMS, MAX_MAP_ENTRIES, MAX
 from services.common import Stats
 from pdnav.launch import Launcher
 from pdnav.pipeline import DEMO_CALIBRATION
-from services.workers import Share
+from services.workers import Share, WorkerOptions
 
 
 def _raw(msg: object, **override: object) -> bytes:
@@ -65,9 +65,9 @@ def test_tracks_and_waypoints_are_bounded() -> None:
         Plan.decode(_raw(plan, waypoints=[[0.0, 0.0]] * (MAX_LIST_ITEMS + 1)))
 
 
-def _share() -> tuple[Share, argparse.Namespace]:
-    share = Share(argparse.Namespace(workers=1, worker_index=0, ring=None, gap_patience=None))
-    return share, argparse.Namespace(stats=Stats())
+def _share() -> tuple[Share, SimpleNamespace]:
+    share = Share(WorkerOptions())
+    return share, SimpleNamespace(stats=Stats())
 
 
 def test_a_flood_of_camera_names_keeps_a_worker_bounded_and_the_real_camera_counted() -> None:

@@ -5,11 +5,11 @@ seq = 2^64-1 leave the stats flowing, the real person tracked and SIGTERM exitin
 
 from __future__ import annotations
 
-import argparse
 import os
 import re
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import zenoh
@@ -27,10 +27,10 @@ WILD = 2**64 - 1  # the largest number msgpack encodes
 
 
 def test_a_worker_counts_a_wild_number_as_a_restart_not_as_drops():
-    from services.workers import Share
+    from services.workers import Share, WorkerOptions
 
-    share = Share(argparse.Namespace(workers=1, worker_index=0, ring=None, gap_patience=None))
-    rt = argparse.Namespace(stats=Stats())
+    share = Share(WorkerOptions())
+    rt = SimpleNamespace(stats=Stats())
     skipped = [share.account(rt, "c", seq, 0.0) for seq in (0, 1, WILD, 2, 4)]  # type: ignore[arg-type]
     assert skipped == [[], [], [], [], [3]]
     assert rt.stats.counters["restarted"] == 2 and rt.stats.counters["dropped"] == 1

@@ -257,7 +257,7 @@ def test_viewer_shows_live_pipeline(tmp_path, shared):
         launcher.wait_alive(["tracker", "planner"], timeout=90)
         detector = GtDetector(launcher.session, launcher.keys, sequence)
         try:
-            launcher.start("ingest", ["--input", str(sequence), "--camera", "cam0", "--calibration",
+            launcher.start("ingest", [str(sequence), "--camera", "cam0", "--calibration",
                                       str(CALIBRATION), "--pace", "realtime", "--loop"])
             browser = Chromium(url)
             try:

@@ -1,43 +1,31 @@
-"""``pdnav serve <service>``, ``pdnav run`` (the embedded demo), ``pdnav bench pipeline`` and ``pdnav bench soak``.
-
-Each ``serve`` command is one pipeline service as a process on Zenoh (see services/ and docs/WIRE_SCHEMA.md).
+"""``pdnav run`` (the embedded demo), ``pdnav bench pipeline`` and ``pdnav bench soak``: the whole pipeline on this
+machine (pdnav.pipeline), a router in this process and every service as a process of its own.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 
-SERVICES = {
-    "ingest": "camera ingest: video/folder/MOT sequence/device/RTSP -> cam/<camera>/frame + info",
-    "proposal": "ACF proposals: cam/*/frame -> cam/<camera>/proposals (K workers share a stream)",
-    "verifier": "CNN verifier: cam/*/proposals -> cam/<camera>/detections (K workers share a stream)",
-    "tracker": "world tracker: cam/*/detections + info + robot/pose -> tracks",
-    "planner": "human-aware planner: tracks + robot/pose + robot/goal -> robot/plan",
-}
-
-
-def _serve(args: argparse.Namespace) -> int:
-    return importlib.import_module(f"services.{args.target}").serve(args)
-
-
-def register(groups: dict[str, argparse._SubParsersAction]) -> None:
-    for name, help_text in SERVICES.items():
-        p = groups["serve"].add_parser(name, help=help_text, description=help_text)
-        importlib.import_module(f"services.{name}").add_args(p)
-        p.set_defaults(func=_serve)
-    register_run_and_bench(groups)
-
+from pdnav.cli.config_args import comma_numbers
+from pdnav.cli.options import add_acf_model, add_input, add_verifier_model, shared_default
 
 VTEST = "/usr/share/doc/opencv-doc/examples/data/vtest.avi"
 """The demo video: Debian's opencv-doc ships it (``make demo`` installs the package when missing)."""
+BENCH_SEQUENCE = ("datasets", "mot15", "TUD-Stadtmitte")
+"""The benchmarks' input, under the shared data folder."""
+BENCH_INPUT_HELP = "MOT sequence or video (the default is mot15/TUD-Stadtmitte in the shared folder, $PDNAV_SHARED)"
 
 
-def _point(text: str) -> tuple[float, ...]:
-    try:
-        return tuple(float(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+def _existing(path: str) -> str:
+    """``path``, when it exists (DataNotFoundError naming it otherwise: the default is under $PDNAV_SHARED)."""
+    from pathlib import Path
+
+    from pdnav_core.errors import DataNotFoundError
+    from pdnav_core.paths import SHARED_ENV
+
+    if not Path(path).exists():
+        raise DataNotFoundError(f"input not found: {path} (the default is under ${SHARED_ENV})")
+    return path
 
 
 def _print_summary(summary: dict) -> None:
@@ -65,7 +53,7 @@ def _run(args: argparse.Namespace) -> int:
 
     if not Path(args.input).exists():
         raise DataNotFoundError(f"demo video not found: {args.input} (install it: sudo apt-get install opencv-doc, "
-                                "or `make demo`; or pass --input)")
+                                "or `make demo`; or pass INPUT)")
     from pdnav_core.io.frames import open_source
 
     out = Path(args.out_dir)
@@ -90,11 +78,10 @@ def _bench(args: argparse.Namespace) -> int:
     import time
     from pathlib import Path
 
-    from pdnav_core.paths import shared_path
     from services.common import free_port
     from pdnav.pipeline import DEMO_DIR, PipelineSpec, run_pipeline
 
-    source = args.input or str(shared_path("datasets", "mot15", "TUD-Stadtmitte"))
+    source = _existing(args.input)
     results = {}
     runs = [(k, viewer) for k in args.proposal_workers for viewer in ((False, True) if args.viewer else (False,))]
     for k, viewer in runs:
@@ -137,12 +124,11 @@ def _soak(args: argparse.Namespace) -> int:
     import tempfile
     from pathlib import Path
 
-    from pdnav_core.paths import shared_path
     from services.common import free_port
     from pdnav.pipeline import DEMO_DIR, PipelineSpec, run_pipeline
     from pdnav.soak import SoakMonitor, soak_report
 
-    source = args.input or str(shared_path("datasets", "mot15", "TUD-Stadtmitte"))
+    source = _existing(args.input)
     monitor = SoakMonitor(period=args.sample_period)
     with tempfile.TemporaryDirectory(prefix="pdnav-soak-") as tmp:
         spec = PipelineSpec(
@@ -167,45 +153,54 @@ def _soak(args: argparse.Namespace) -> int:
     return 0
 
 
-def register_run_and_bench(groups: dict[str, argparse._SubParsersAction]) -> None:
+def _k_values(text: str) -> list[int]:
+    try:
+        return [int(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers of workers, got {text!r}") from None
+
+
+def register(groups: dict[str, argparse._SubParsersAction]) -> None:
+    from pdnav.pipeline import DEMO_CALIBRATION, DEMO_GOAL, DEMO_MAP, DEMO_START
+
     p = groups["top"].add_parser("run", help="the demo: router + five services on this machine, annotated video",
                                  description="Starts a Zenoh router in this process and the five services as "
                                              "processes, plays a video and writes an annotated video and a "
                                              "per-stage timing summary.")
-    p.add_argument("--input", default=VTEST, help=f"video/folder/MOT sequence to play (default: {VTEST})")
-    p.add_argument("--out-dir", default="pdnav-demo", help="output folder (default: ./pdnav-demo)")
-    p.add_argument("--max-frames", type=int, default=0, help="stop after this many frames (default: 0 = all)")
-    p.add_argument("--pace", choices=("realtime", "max"), default="realtime", help="ingest pacing (default: realtime)")
-    p.add_argument("--proposal-workers", type=int, default=1, help="K proposal workers (default: 1)")
-    p.add_argument("--acf-model", default="default", help="ACF model (default: the shipped one)")
-    p.add_argument("--verifier-model", default="default", help="verifier weights (default: the shipped ones)")
-    from pdnav.pipeline import DEMO_CALIBRATION, DEMO_GOAL, DEMO_MAP, DEMO_START
-
-    p.add_argument("--calibration", default=str(DEMO_CALIBRATION), help="calibration file (default: the demo's)")
-    p.add_argument("--map", default=str(DEMO_MAP), help="floor map YAML (default: the demo's)")
-    p.add_argument("--start", type=_point, default=DEMO_START, help="robot pose x,y,theta (default: %(default)s)")
-    p.add_argument("--goal", type=_point, default=DEMO_GOAL, help="goal x,y (default: %(default)s)")
+    add_input(p, "video/folder/MOT sequence to play (Debian's opencv-doc ships the default)", default=VTEST)
+    p.add_argument("--out-dir", default="pdnav-demo", help="output folder")
+    p.add_argument("--max-frames", type=int, default=0, help="stop after this many frames; 0 = all")
+    p.add_argument("--pace", choices=("realtime", "max"), default="realtime", help="ingest pacing")
+    p.add_argument("--proposal-workers", type=int, default=1, help="K proposal workers")
+    add_acf_model(p)
+    add_verifier_model(p)
+    p.add_argument("--calibration", default=str(DEMO_CALIBRATION), help="calibration file")
+    p.add_argument("--map", default=str(DEMO_MAP), help="floor map YAML")
+    p.add_argument("--start", type=comma_numbers, default=",".join(map(str, DEMO_START)), metavar="X,Y,THETA",
+                   help="robot pose x,y,theta (m, rad)")
+    p.add_argument("--goal", type=comma_numbers, default=",".join(map(str, DEMO_GOAL)), metavar="X,Y",
+                   help="goal x,y (m)")
     p.add_argument("--no-video", action="store_true", help="write no annotated video")
     p.add_argument("--viewer", action=argparse.BooleanOptionalAction, default=True,
-                   help="also start the live web page, pdnav serve viewer (default: on)")
-    p.add_argument("--viewer-port", type=int, default=8765, help="the viewer's port on 127.0.0.1 (default: 8765)")
+                   help="also start the live web page, pdnav serve viewer")
+    p.add_argument("--viewer-port", type=int, default=8765, help="the viewer's port on 127.0.0.1")
     p.set_defaults(func=_run)
 
     b = groups["bench"].add_parser("pipeline", help="full pipeline over Zenoh: FPS and capture->tracks latency",
                                    description="Runs the five services as processes on TUD-Stadtmitte as fast "
                                                "as they go (closed loop, a few frames in flight) and reports "
                                                "sustained FPS and capture->tracks latency p50/p99 for each K.")
-    b.add_argument("--input", help="MOT sequence or video (default: shared mot15/TUD-Stadtmitte)")
+    add_input(b, BENCH_INPUT_HELP, default=shared_default(*BENCH_SEQUENCE))
     b.add_argument("--viewer", action="store_true",
                    help="run each K without and with the viewer (plus one page polling it) and report the FPS ratio")
-    b.add_argument("--proposal-workers", type=lambda s: [int(v) for v in s.split(",")], default=[1, 2],
-                   help="comma-separated K values to compare (default: 1,2)")
-    b.add_argument("--duration", type=float, default=20.0, help="measured seconds per K (default: 20)")
-    b.add_argument("--warmup", type=float, default=3.0, help="seconds ignored at the start (default: 3)")
-    b.add_argument("--max-in-flight", type=int, default=0,
-                   help="frames in flight: ingest publishes frame s once tracks of s-N arrived (default: K+1)")
-    b.add_argument("--acf-model", default="default", help="ACF model (default: the shipped one)")
-    b.add_argument("--verifier-model", default="default", help="verifier weights (default: the shipped ones)")
+    b.add_argument("--proposal-workers", type=_k_values, default="1,2", metavar="K,...",
+                   help="comma-separated K values to compare")
+    b.add_argument("--duration", type=float, default=20.0, help="measured seconds per K")
+    b.add_argument("--warmup", type=float, default=3.0, help="seconds ignored at the start")
+    b.add_argument("--max-in-flight", type=int, default=0, metavar="N",
+                   help="frames in flight: ingest publishes frame s once tracks of s-N arrived; 0 = K+1")
+    add_acf_model(b)
+    add_verifier_model(b)
     b.set_defaults(func=_bench)
 
     s = groups["bench"].add_parser("soak", help="whole pipeline for minutes at full rate: memory growth, errors, flow",
@@ -213,10 +208,10 @@ def register_run_and_bench(groups: dict[str, argparse._SubParsersAction]) -> Non
                                                "looped sequence at full rate and reports, per service process, "
                                                "resident memory after the warm-up and at the end, every counter, "
                                                "and whether tracks and fresh plans flowed in every window.")
-    s.add_argument("--minutes", type=float, default=10.0, help="measured minutes after the warm-up (default: 10)")
-    s.add_argument("--warmup", type=float, default=60.0, help="seconds before memory is taken as warm (default: 60)")
+    add_input(s, BENCH_INPUT_HELP, default=shared_default(*BENCH_SEQUENCE))
+    s.add_argument("--minutes", type=float, default=10.0, help="measured minutes after the warm-up")
+    s.add_argument("--warmup", type=float, default=60.0, help="seconds before memory is taken as warm")
     s.add_argument("--window", type=float, default=30.0,
-                   help="seconds per flow window: each must see tracks and a fresh plan (default: 30)")
-    s.add_argument("--sample-period", type=float, default=5.0, help="seconds between samples (default: 5)")
-    s.add_argument("--input", help="MOT sequence or video (default: shared mot15/TUD-Stadtmitte)")
+                   help="seconds per flow window: each must see tracks and a fresh plan")
+    s.add_argument("--sample-period", type=float, default=5.0, help="seconds between samples")
     s.set_defaults(func=_soak)
