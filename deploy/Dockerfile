@@ -1,6 +1,6 @@
 # The pdnav services image: one image, one service per container (docker-compose.yml picks the command).
 #   docker build -f deploy/Dockerfile -t pdnav .        (build context: the repository root)
-#   docker run --rm pdnav serve tracker --connect tcp/zenoh:7447 --mode client
+#   docker run --rm pdnav serve tracker --connect tcp/zenoh:7447 --zenoh-mode client
 FROM python:3.11-slim
 
 ENV PYTHONUNBUFFERED=1 \

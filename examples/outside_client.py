@@ -28,12 +28,13 @@ def planner_alive(session: zenoh.Session, root: str) -> bool:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--connect", default="tcp/127.0.0.1:7447", help="router endpoint (default: %(default)s)")
-    parser.add_argument("--site", default="default", help="pdnav site (default: %(default)s)")
-    parser.add_argument("--prefix", default="pdnav", help="key prefix (default: %(default)s)")
-    parser.add_argument("--goal", default="8,12", help="goal x,y in metres, map frame (default: %(default)s)")
-    parser.add_argument("--timeout", type=float, default=30.0, help="seconds to wait (default: %(default)s)")
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("--connect", default="tcp/127.0.0.1:7447", help="router endpoint")
+    parser.add_argument("--site", default="default", help="pdnav site")
+    parser.add_argument("--prefix", default="pdnav", help="key prefix")
+    parser.add_argument("--goal", default="8,12", help="goal x,y in metres, map frame")
+    parser.add_argument("--timeout", type=float, default=30.0, help="seconds to wait")
     args = parser.parse_args()
     gx, gy = (float(v) for v in args.goal.split(","))
     root = f"{args.prefix}/{args.site}"
