@@ -21,7 +21,7 @@ from pdnav_core.acf import AcfDetector, bb_nms, load_model, load_toolbox_model, 
 from pdnav_core.acf.ldcf import conv2_same_fma, fma32
 from pdnav_core.acf.model import _opts_from_mat
 from pdnav_core.acf.options import ChnsOptions, DetectorOptions
-from pdnav_core.acf.reference import CALTECH_MODELS, caltech_reference_cases, toolbox_model_parts
+from acf_reference import CALTECH_MODELS, caltech_reference_cases, toolbox_model_parts
 from pdnav_core.errors import ModelFormatError
 
 # images the numpy reference path is checked on (all sizes and code paths: crops, 640x480, 479x637 with the

@@ -13,7 +13,7 @@ from conftest import require_path
 from pdnav_core.acf import channels, conv, fast, gradient, resample
 from pdnav_core.acf.channels import chns_compute, conv_tri, im_resample, rgb_to_luv, to_planes
 from pdnav_core.acf.color import luv_constants
-from pdnav_core.acf.reference import REFERENCE_PARTS, reference_cases
+from acf_reference import REFERENCE_PARTS, reference_cases
 from pdnav_core.acf.tables import ACOS_FILE, LUV_FILE, acos_table, build_acos_table, build_luv_table, luv_table
 from pdnav_core.errors import InputError
 

@@ -11,7 +11,7 @@ import pytest
 from conftest import require_path
 from pdnav_core.acf import load_detector
 from pdnav_core.acf import detector as detector_mod
-from pdnav_core.acf.reference import REFERENCE_PARTS, TOOLBOX_MODEL_PARTS
+from acf_reference import REFERENCE_PARTS, TOOLBOX_MODEL_PARTS
 from pdnav.cli.main import main
 from pdnav_core.io.frames import read_image
 from pdnav_core.io.mot import read_mot
@@ -69,7 +69,7 @@ def test_bench_ends_with_json_line(folder, mat_path, capsys):
 @pytest.mark.parametrize("name", ["AcfCaltech+", "LdcfCaltech"])
 def test_detect_and_bench_with_the_caltech_models(folder, shared, tmp_path, capsys, name):
     """The Caltech toolbox models (refused before they were ported) run in `pdnav detect` and `pdnav bench acf`."""
-    from pdnav_core.acf.reference import toolbox_model_parts
+    from acf_reference import toolbox_model_parts
 
     model = str(require_path(shared.joinpath(*toolbox_model_parts(name))))
     out = tmp_path / "det.txt"

@@ -16,7 +16,7 @@ import pytest
 from conftest import require_path
 from pdnav_core.acf import AcfDetector, bb_nms, load_toolbox_model
 from pdnav_core.acf.options import NmsOptions
-from pdnav_core.acf.reference import REFERENCE_PARTS, TOOLBOX_MODEL_PARTS, reference_cases
+from acf_reference import REFERENCE_PARTS, TOOLBOX_MODEL_PARTS, reference_cases
 
 PATHS = [False, True]
 PATH_IDS = ["exact", "fast"]

@@ -7,7 +7,7 @@ import pytest
 
 from conftest import require_path
 from pdnav_core.acf import AcfDetector, load_toolbox_model
-from pdnav_core.acf.reference import REFERENCE_PARTS, TOOLBOX_MODEL_PARTS, reference_cases
+from acf_reference import REFERENCE_PARTS, TOOLBOX_MODEL_PARTS, reference_cases
 from pdnav_core.errors import InputError
 
 

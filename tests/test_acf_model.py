@@ -13,7 +13,7 @@ from conftest import require_path
 from pdnav_core.acf import AcfDetector, AcfModel, load_detector, load_model, load_toolbox_model, save_model
 from pdnav_core.acf import detector as detector_mod
 from pdnav_core.acf.model import FORMAT_VERSION
-from pdnav_core.acf.reference import REFERENCE_PARTS, TOOLBOX_MODEL_PARTS, reference_cases
+from acf_reference import REFERENCE_PARTS, TOOLBOX_MODEL_PARTS, reference_cases
 from pdnav_core.errors import DataNotFoundError, InputError, ModelFormatError
 
 

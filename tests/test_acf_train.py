@@ -104,7 +104,7 @@ def test_training_features_are_what_the_detector_scans(shared: Path, model_name:
     from conftest import require_path
     from pdnav_core.acf.detector import AcfDetector
     from pdnav_core.acf.model import load_toolbox_model
-    from pdnav_core.acf.reference import REFERENCE_PARTS, reference_cases, toolbox_model_parts
+    from acf_reference import REFERENCE_PARTS, reference_cases, toolbox_model_parts
 
     model = load_toolbox_model(require_path(shared.joinpath(*toolbox_model_parts(model_name))))
     case = next(c for c in reference_cases(shared.joinpath(*REFERENCE_PARTS)) if c.name.startswith("tud_000015"))

@@ -21,7 +21,7 @@ _JIT = dict(cache=True, nogil=True)
 def _scan_depth2(flat, w_len, offs, thrs, leaves, height1, width1, step, casc_thr):  # pragma: no cover - jitted
     """Complete depth-2 trees: ``offs`` (T, 3) uint64 and ``thrs`` (T, 3) for nodes 0..2, ``leaves`` (T, 4).
 
-    Unsigned indices spare numba's negative-index wrap-around code (about 30% faster); the comparisons compile
+    Unsigned indices spare numba's negative-index wrap-around code; the comparisons compile
     to branch-free ``setcc``, so the only data-dependent branch is the cascade's rejection.
     """
     n_trees = offs.shape[0]
