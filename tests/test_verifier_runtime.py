@@ -12,7 +12,7 @@ import torch
 from pdnav_core.errors import ConfigError, DataNotFoundError, ModelFormatError
 from pdnav_core.verifier import load_verifier
 from pdnav_core.verifier.network import NetConfig, VerifierNet, save_checkpoint
-from pdnav_core.verifier.runtime import OnnxRunner, export_int8, int8_path, weights_digest
+from pdnav_core.verifier.runtime import OnnxRunner, export_int8, int8_is_fast, int8_path, weights_digest
 
 
 def _crops(n: int, seed: int) -> np.ndarray:
@@ -49,9 +49,11 @@ def test_int8_logits_track_the_float_network(exported: tuple[Path, VerifierNet])
 
 
 def test_auto_backend_uses_a_matching_export_and_skips_a_stale_one(
-    exported: tuple[Path, VerifierNet], tmp_path: Path, caplog: pytest.LogCaptureFixture
+    exported: tuple[Path, VerifierNet], tmp_path: Path, caplog: pytest.LogCaptureFixture,
+    monkeypatch: pytest.MonkeyPatch
 ) -> None:
     path, net = exported
+    monkeypatch.setattr("pdnav_core.verifier.verifier.int8_is_fast", lambda: True)  # a VNNI CPU
     v = load_verifier(path, mode="paper")
     assert v.backend == "int8"
     rng = np.random.default_rng(0)
@@ -76,7 +78,7 @@ def test_auto_backend_uses_a_matching_export_and_skips_a_stale_one(
         load_verifier(stale, mode="paper", backend="int8")
 
 
-def test_missing_corrupt_and_bad_backend(tmp_path: Path) -> None:
+def test_missing_corrupt_and_bad_backend(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     path = tmp_path / "w.pt"
     save_checkpoint(path, VerifierNet(NetConfig(num_blocks=2)), {})
     assert load_verifier(path, mode="paper").backend == "torch"  # no export: torch
@@ -84,8 +86,32 @@ def test_missing_corrupt_and_bad_backend(tmp_path: Path) -> None:
         load_verifier(path, mode="paper", backend="int8")
     int8_path(path).write_bytes(b"not an onnx file")
     with pytest.raises(ModelFormatError, match="cannot load int8 verifier model"):
+        load_verifier(path, mode="paper", backend="int8")
+    monkeypatch.setattr("pdnav_core.verifier.verifier.int8_is_fast", lambda: True)  # auto reads it on a VNNI CPU
+    with pytest.raises(ModelFormatError, match="cannot load int8 verifier model"):
         load_verifier(path, mode="paper")
     with pytest.raises(ConfigError, match="backend"):
         load_verifier(path, mode="paper", backend="gpu")
     with pytest.raises(ModelFormatError, match="calibration crops"):
         export_int8(VerifierNet(NetConfig(num_blocks=2)), np.zeros((3, 32, 32, 3), np.uint8), tmp_path / "x.onnx")
+
+
+def test_auto_backend_takes_torch_where_int8_is_not_fast(exported: tuple[Path, VerifierNet],
+                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    path, _net = exported
+    monkeypatch.setattr("pdnav_core.verifier.verifier.int8_is_fast", lambda: False)  # x86 without VNNI
+    assert load_verifier(path, mode="paper").backend == "torch"
+    assert load_verifier(path, mode="paper", backend="int8").backend == "int8"  # asked for: still given
+
+
+@pytest.mark.parametrize(("flags", "fast"), [("fpu sse2 avx2 fma", False), ("avx2 avx512f avx512_vnni", True),
+                                             ("avx2 avx_vnni", True)])
+def test_int8_is_fast_reads_the_vnni_flags(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, flags: str,
+                                           fast: bool) -> None:
+    monkeypatch.setattr("platform.machine", lambda: "x86_64")
+    cpuinfo = tmp_path / "cpuinfo"
+    cpuinfo.write_text(f"processor\t: 0\nflags\t\t: {flags}\n\nprocessor\t: 1\nflags\t\t: {flags}\n")
+    assert int8_is_fast(cpuinfo) is fast
+    assert int8_is_fast(tmp_path / "missing") is False
+    monkeypatch.setattr("platform.machine", lambda: "aarch64")
+    assert int8_is_fast(cpuinfo) is True

@@ -13,6 +13,7 @@ a file whose digest does not match its weights is stale and is not used.
 from __future__ import annotations
 
 import hashlib
+import platform
 import tempfile
 import warnings
 from pathlib import Path
@@ -36,6 +37,20 @@ def weights_digest(net: VerifierNet) -> str:
         h.update(f"{name}:{tuple(t.shape)}:{t.dtype}\n".encode())
         h.update(t.numpy().tobytes())
     return h.hexdigest()
+
+
+def int8_is_fast(cpuinfo: Path = Path("/proc/cpuinfo")) -> bool:
+    """Whether ONNX Runtime's int8 kernels beat the float graph here: on x86 only with VNNI dot products
+    (``avx512_vnni`` or ``avx_vnni``). Without VNNI, MLAS's fast u8s8 path saturates 16-bit sums, and the exact
+    mode that :class:`OnnxRunner` turns on is not faster than TorchScript (``pdnav bench verifier --backend``
+    compares them). Other architectures (Arm dot-product kernels) count as fast."""
+    if platform.machine().lower() not in ("x86_64", "amd64", "i386", "i686"):
+        return True
+    try:
+        flags = {f for line in cpuinfo.read_text().splitlines() if line.startswith("flags") for f in line.split()}
+    except OSError:
+        return False
+    return bool(flags & {"avx512_vnni", "avx_vnni"})
 
 
 def int8_path(weights: Path) -> Path:

@@ -16,7 +16,8 @@ the cap bounds the network's activation memory whatever the number of proposals)
   convolutions), channels-last, executed without the profiling executor (see :meth:`Verifier.logits`); faster
   than eager PyTorch (``pdnav bench verifier --no-compile`` times that).
 
-``load_verifier(backend="auto")`` takes ``int8`` when a matching export sits next to the weights, else ``torch``.
+``load_verifier(backend="auto")`` takes ``int8`` when a matching export sits next to the weights and the CPU
+runs int8 fast (:func:`pdnav_core.verifier.runtime.int8_is_fast`), else ``torch``.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from pdnav_core.paths import model_path
 from pdnav_core.verifier.crops import DEFAULT_CONTEXT, crop_proposals
 from pdnav_core.verifier.fusion import FusionRule
 from pdnav_core.verifier.network import INPUT_SIZE, VerifierNet, load_checkpoint
-from pdnav_core.verifier.runtime import OnnxRunner, int8_path, weights_digest
+from pdnav_core.verifier.runtime import OnnxRunner, int8_is_fast, int8_path, weights_digest
 
 log = logging.getLogger(__name__)
 
@@ -149,8 +150,8 @@ def load_verifier(spec: str | Path = "default", mode: str | None = None, thresho
     """Load a verifier: ``"default"`` (shipped with pdnav) or a checkpoint path written by ``pdnav train verifier``.
 
     ``mode`` None = the checkpoint's measured default mode. ``backend``: ``int8`` (the ``.int8.onnx`` next to the
-    weights, required), ``torch``, or ``auto`` (int8 when present and made from these weights, else torch, with a
-    warning for a stale export). ONNX Runtime gets as many threads as torch. Raises ModelFormatError for a corrupt
+    weights, required), ``torch``, or ``auto`` (int8 when present, made from these weights and fast on this CPU,
+    else torch, with a warning for a stale export). ONNX Runtime gets as many threads as torch. Raises ModelFormatError for a corrupt
     or mismatched file, DataNotFoundError for a missing one.
     """
     if backend not in BACKENDS:
@@ -159,6 +160,9 @@ def load_verifier(spec: str | Path = "default", mode: str | None = None, thresho
     net, meta = load_checkpoint(weights)
     runner = None
     onnx_file = int8_path(weights)
+    if backend == "auto" and onnx_file.is_file() and not int8_is_fast():
+        log.info("this CPU has no VNNI: the int8 export would not be faster, using the torch backend")
+        backend = "torch"
     if backend == "int8" or (backend == "auto" and onnx_file.is_file()):
         if not onnx_file.is_file():
             raise DataNotFoundError(f"no int8 export {onnx_file} next to {weights}: make it with `pdnav export verifier`")
