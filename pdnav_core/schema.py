@@ -84,6 +84,15 @@ class Limits:
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ConfigError(f"limit {name} must be a positive integer, got {value!r}")
 
+    def best_boxes(self, boxes: np.ndarray) -> tuple[np.ndarray, int]:
+        """At most ``max_boxes`` of ``boxes``, the highest-scoring ones in their order, and how many were cut: what
+        a producer sends so that its message is never refused downstream."""
+        cut = len(boxes) - self.max_boxes
+        if cut <= 0:
+            return boxes, 0
+        keep = np.sort(np.argsort(-boxes[:, 4], kind="stable")[: self.max_boxes])
+        return boxes[keep], cut
+
 
 def _meta(kind: str, unit: str, doc: str) -> dict[str, str]:
     return {"kind": kind, "unit": unit, "doc": doc}

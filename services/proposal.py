@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pdnav_core.errors import InputError
-from pdnav_core.schema import Frame, Limits, Proposals
+from pdnav_core.schema import Frame, Proposals
 from services.common import ServiceRuntime, ZenohOptions
 from services.config import group, option
 from services.workers import LimitOptions, Share, StageOutput, WorkerOptions
@@ -31,15 +31,6 @@ class ProposalConfig:
     limits: LimitOptions = group(LimitOptions, "input bounds")
     workers: WorkerOptions = group(WorkerOptions, "worker share")
     zenoh: ZenohOptions = group(ZenohOptions, "zenoh and keys")
-
-
-def best_boxes(boxes: np.ndarray, limits: Limits) -> tuple[np.ndarray, int]:
-    """At most ``limits.max_boxes`` of ``boxes``, the highest-scoring ones in their order, and how many were cut."""
-    cut = len(boxes) - limits.max_boxes
-    if cut <= 0:
-        return boxes, 0
-    keep = np.sort(np.argsort(-boxes[:, 4], kind="stable")[: limits.max_boxes])
-    return boxes[keep], cut
 
 
 def serve(config: ProposalConfig) -> int:
@@ -61,7 +52,7 @@ def serve(config: ProposalConfig) -> int:
             return
         rgb = frame.rgb(limits.max_pixels)
         t1 = time.perf_counter()
-        boxes, cut = best_boxes(detector.detect(rgb), limits)
+        boxes, cut = limits.best_boxes(detector.detect(rgb))
         t2 = time.perf_counter()
         if cut:
             rt.report("boxes_truncated", InputError(f"frame {frame.camera}#{frame.seq}: {cut} proposals beyond "

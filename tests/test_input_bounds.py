@@ -31,7 +31,6 @@ from pdnav_core.schema import (
     Proposals,
     SchemaError,
 )
-from services.proposal import best_boxes
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -204,11 +203,11 @@ def test_boxes_outside_the_image_are_refused_and_far_reaching_ones_clipped() -> 
 
 def test_proposal_stage_keeps_its_best_boxes_up_to_the_limit() -> None:
     boxes = _boxes(12)
-    kept, cut = best_boxes(boxes, Limits(max_boxes=5))
+    kept, cut = Limits(max_boxes=5).best_boxes(boxes)
     assert cut == 7 and len(kept) == 5
     assert set(kept[:, 4]) == set(np.sort(boxes[:, 4])[-5:])
     assert np.all(np.diff(np.flatnonzero(np.isin(boxes[:, 4], kept[:, 4]))) > 0)  # original order kept
-    same, none_cut = best_boxes(boxes, Limits(max_boxes=12))
+    same, none_cut = Limits(max_boxes=12).best_boxes(boxes)
     assert none_cut == 0 and same is boxes
 
 
