@@ -16,8 +16,10 @@ from scipy.stats import chi2
 
 from pdnav_core.errors import ConfigError
 from pdnav_core.geometry.floor import FloorNoise
+from pdnav_core.geometry.height_prior import HeightPrior
 
 ASSOCIATIONS = ("nn", "nnjpda")
+MEASUREMENTS = ("foot", "foot_height")
 
 
 @dataclass(frozen=True)
@@ -82,6 +84,12 @@ class WorldTrackerParams(TrackerParams):
     """Boxes implying a person shorter or taller than this (m) are rejected (``implausible_height``)."""
     floor_noise: FloorNoise = field(default_factory=FloorNoise)
     """Foot-pixel noise model and maximum range of the floor projection."""
+    measurement: Literal["foot", "foot_height"] = "foot"
+    """``foot``: the box's foot point back-projected (``pdnav_core.geometry.floor``). ``foot_height``: the foot
+    point fused with the box's height and a person-height prior, with per-box truncation and occlusion cues
+    (``pdnav_core.geometry.height_prior``)."""
+    height_prior: HeightPrior = field(default_factory=HeightPrior)
+    """Height prior and cue rules of the ``foot_height`` measurement."""
     max_future_s: float = 0.5
     """Time policy: a message stamped more than this (s) ahead of the tracker's clock is refused
     (``stamp_future``). Needs the clock (``now``, given by the service); without it stamps are trusted."""
@@ -101,6 +109,8 @@ class WorldTrackerParams(TrackerParams):
                 self.reorder_window_s, self.seq_window_s) < 0:
             raise ConfigError("accel_std, init_velocity_std, max_position_std must be > 0 and reorder_window_s, "
                               "seq_window_s >= 0")
+        if self.measurement not in MEASUREMENTS:
+            raise ConfigError(f"measurement must be one of {MEASUREMENTS}, got {self.measurement!r}")
         if self.max_future_s < 0 or self.resync_messages < 2 or self.resync_tolerance_s <= 0:
             raise ConfigError(f"need max_future_s >= 0, resync_messages >= 2 and resync_tolerance_s > 0, got "
                               f"{self.max_future_s}, {self.resync_messages}, {self.resync_tolerance_s}")

@@ -29,6 +29,7 @@ import numpy as np
 
 from pdnav_core.geometry.calibration import Calibration
 from pdnav_core.geometry.floor import floor_to_image, project_boxes
+from pdnav_core.geometry.height_prior import fuse_foot_and_height
 from pdnav_core.geometry.transforms import RigidTransform, planar_pose
 from pdnav_core.errors import PdnavError
 from pdnav_core.tracking.clock import CameraClock
@@ -76,7 +77,8 @@ class WorldTracker:
 
     ``rejections`` counts everything not fused, by reason: ``unknown_camera``, ``bad_stamp``,
     ``stamp_future``, ``stamp_backwards``, ``bad_shape``, ``missing_robot_pose``, ``bad_robot_pose``,
-    ``non_finite_box``, ``non_positive_size``, ``low_score``, ``ray_misses_floor``, ``implausible_height``
+    ``non_finite_box``, ``non_positive_size``, ``low_score``, ``ray_misses_floor`` (``foot``) or ``no_floor_fit``
+    (``foot_height`` measurement), ``implausible_height``
     (boxes), ``late`` (messages). ``events["clock_step"]`` counts re-anchored camera time bases.
     ``admitted_stamp`` is the last message's stamp on the tracker's time line, None if the time policy refused it.
     """
@@ -128,9 +130,14 @@ class WorldTracker:
         boxes = clean_boxes(boxes_xywhs, self.rejections, self.params.min_score, where)
         if boxes is None:
             return 0
-        floor = project_boxes(cal.camera, world_from_cam, boxes[:, :4], self.params.floor_noise)
-        reject(self.rejections, "ray_misses_floor", int((~floor.valid).sum()), f"{where}: foot ray misses the floor ahead",
-               logging.DEBUG)
+        if self.params.measurement == "foot_height":
+            floor = fuse_foot_and_height(cal.camera, world_from_cam, boxes[:, :4], self.params.floor_noise,
+                                         self.params.height_prior)
+            reason, why = "no_floor_fit", "no usable range cue, or the fit is too uncertain"
+        else:
+            floor = project_boxes(cal.camera, world_from_cam, boxes[:, :4], self.params.floor_noise)
+            reason, why = "ray_misses_floor", "foot ray misses the floor ahead"
+        reject(self.rejections, reason, int((~floor.valid).sum()), f"{where}: {why}", logging.DEBUG)
         lo, hi = self.params.height_range
         odd = floor.valid & ((floor.height < lo) | (floor.height > hi))
         reject(self.rejections, "implausible_height", int(odd.sum()), f"{where}: box implies a person outside {lo}-{hi} m",

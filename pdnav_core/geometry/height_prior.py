@@ -1,0 +1,191 @@
+"""Floor points from a box's foot point *and* its height: a person-height prior fused by least squares.
+
+Model (per box). The unknowns are the floor point, the person's height and a row offset common to the whole
+image (the calibration's pitch error), ``θ = (x, y, H, δ)``; the person is the vertical segment from
+``F = (x, y, 0)`` to ``T = (x, y, H)`` (world, m). With ``M = R^T`` (camera←world
+rotation), ``C`` the camera centre and ``n(P) = (X/Z, Y/Z)`` of ``(X, Y, Z) = M (P - C)`` the undistorted
+normalised image point, the cues are
+
+    z = [a_b, b_b, b_t, H0, 0],    h(θ) = [n_a(F), n_b(F) + δ, n_b(T) + δ, H, δ]
+    R = diag(σ_u²/fx², σ_vb²/fy², σ_vt²/fy², σ_H², σ_δ²)
+
+``(a_b, b_b)`` the undistorted bottom-middle (foot) point, ``b_t`` the undistorted row of the top-middle point
+(a box's top edge fixes only a row), ``H0 ± σ_H`` the height prior and ``0 ± σ_δ`` the prior of the row offset
+(``pitch_std``; a tilt error moves both rows alike, so it spoils the foot row's range but not the box height). ``σ_u² = σ_p² + (w_f w)²``,
+``σ_vb² = σ_vt² = σ_p² + (h_f h)²`` (``FloorNoise``). The estimate is the Gauss-Newton minimiser of
+``(z - h(θ))^T R^-1 (z - h(θ))`` and its covariance the inverse information at the minimum,
+
+    P_θ = (J^T R^-1 J)^-1,    J = ∂h/∂θ,    ∂n/∂P = [[1/Z, 0, -X/Z²], [0, 1/Z, -Y/Z²]] M,
+
+whose top-left 2×2 block is the floor covariance. The geometry weighs the cues by itself. For a level camera
+at height ``h_c``, ``b_b ≈ h_c / d`` and ``b_t ≈ (h_c - H) / d`` at range ``d``: the foot row alone gives range
+with relative error ``σ_b d / h_c`` (plus ``σ_δ d / h_c`` from the tilt), the head row adds an independent cue
+of relative error ``sqrt(σ_b² d² + σ_H²) / |h_c - H|`` (none when the camera is at head height), and with a tilt
+error the box height ``b_b - b_t = H / d`` (relative error ``sqrt(2 σ_b² d² / H² + σ_H² / H²)``) is what
+carries range. For a camera looking down, ``b_b`` changes fast with range and dominates.
+
+Which cues hold is decided per box (``cue_mask``):
+
+* bottom edge within ``border_px`` of the image's bottom: the box is cut, so the foot row is dropped;
+* top edge within ``border_px`` of the image's top: the head row is dropped;
+* left or right edge at the border: the box centre is biased by up to half the width, so ``σ_u`` becomes
+  ``sqrt(σ_u² + (w/2)²)``;
+* foot point inside another box whose bottom is at least ``occlusion_px`` lower (a nearer person: the feet
+  are hidden behind them, the box bottom is a guess): the foot row is dropped. Likewise a head row inside a
+  nearer box's upper half is dropped.
+
+A box left without a range cue (both rows dropped), whose fit leaves the camera's front, or whose position
+std exceeds ``max_position_std`` is invalid.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pdnav_core.geometry.camera import CameraModel
+from pdnav_core.geometry.transforms import RigidTransform
+from pdnav_core.geometry.floor import FloorNoise, FloorPoints, project_boxes
+
+
+@dataclass(frozen=True)
+class HeightPrior:
+    """Person-height prior and the per-box cue rules of the foot + height measurement."""
+
+    mean: float = 1.7
+    """H0: prior mean of the height the box spans (m)."""
+    std: float = 0.1
+    """σ_H: prior standard deviation of that height (m)."""
+    border_px: float = 2.0
+    """A box edge within this of the image border is cut by it (px)."""
+    occlusion_px: float = 10.0
+    """A box whose bottom is this much lower (px) is a nearer person that can hide a foot or head point."""
+    pitch_std: float = 0.0
+    """σ_δ: std of the calibration's tilt error, as a common row offset of the whole image (rad); 0: exact."""
+    max_position_std: float = 5.0
+    """Boxes whose largest floor std exceeds this (m) are invalid."""
+    iterations: int = 6
+    """Gauss-Newton iterations."""
+
+
+@dataclass(frozen=True)
+class Cues:
+    """Which cues a box keeps: ``foot`` (foot row), ``top`` (head row) and the extra variance of its centre."""
+
+    foot: np.ndarray
+    top: np.ndarray
+    extra_u_var: np.ndarray
+
+
+def cue_mask(boxes_xywh: np.ndarray, width: int, height: int, prior: HeightPrior = HeightPrior()) -> Cues:
+    """The per-box cue decisions of the module docstring for boxes ``(n, 4)`` in an image ``width × height``."""
+    b = np.asarray(boxes_xywh, dtype=np.float64).reshape(-1, 4)
+    x, y, w, h = b.T
+    bottom = y + h
+    foot = bottom < height - prior.border_px
+    top = y > prior.border_px
+    side = (x <= prior.border_px) | (x + w >= width - prior.border_px)
+    extra = np.where(side, (0.5 * w) ** 2, 0.0)
+    if len(b) > 1:
+        fu = x + 0.5 * w
+        nearer = bottom[None, :] >= bottom[:, None] + prior.occlusion_px  # [i, j]: j is nearer than i
+        inside_u = (fu[:, None] > x[None, :]) & (fu[:, None] < (x + w)[None, :])
+        foot_hidden = nearer & inside_u & (bottom[:, None] > y[None, :])
+        head_hidden = nearer & inside_u & (y[:, None] > y[None, :]) & (y[:, None] < (y + 0.5 * h)[None, :])
+        foot &= ~foot_hidden.any(axis=1)
+        top &= ~head_hidden.any(axis=1)
+    return Cues(foot=foot, top=top, extra_u_var=extra)
+
+
+def _normalised(camera: CameraModel, world_from_cam: RigidTransform, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Normalised points (n, 2), their Jacobians (n, 2, 3) w.r.t. the world point and depths Z (n,)."""
+    m = world_from_cam.rotation.T
+    pc = (points - world_from_cam.translation) @ m.T
+    z = pc[:, 2]
+    zs = np.where(np.abs(z) > 1e-9, z, 1e-9)
+    a, b = pc[:, 0] / zs, pc[:, 1] / zs
+    dn_dpc = np.zeros((len(points), 2, 3))
+    dn_dpc[:, 0, 0] = 1 / zs
+    dn_dpc[:, 0, 2] = -a / zs
+    dn_dpc[:, 1, 1] = 1 / zs
+    dn_dpc[:, 1, 2] = -b / zs
+    return np.column_stack([a, b]), dn_dpc @ m, z
+
+
+def fuse_foot_and_height(
+    camera: CameraModel,
+    world_from_cam: RigidTransform,
+    boxes_xywh: np.ndarray,
+    noise: FloorNoise = FloorNoise(),
+    prior: HeightPrior = HeightPrior(),
+    cues: Cues | None = None,
+) -> FloorPoints:
+    """Floor points, covariances and heights of boxes ``(x, y, w, h)`` (px) from the foot point, the box's
+    height and the height prior (module docstring). ``cues`` defaults to ``cue_mask`` of the boxes alone.
+    ``height`` is the fitted H (m)."""
+    b = np.asarray(boxes_xywh, dtype=np.float64).reshape(-1, 4)
+    n = len(b)
+    if n == 0:
+        return FloorPoints(np.zeros((0, 2)), np.zeros((0, 2, 2)), np.zeros(0, bool), np.zeros(0))
+    if cues is None:
+        cues = cue_mask(b, camera.width, camera.height, prior)
+    fu = b[:, 0] + 0.5 * b[:, 2]
+    obs = camera.rays(np.vstack([np.column_stack([fu, b[:, 1] + b[:, 3]]), np.column_stack([fu, b[:, 1]])]))
+    nb, nt = obs[:n, :2], obs[n:, :2]
+    var_u = (noise.pixel_sigma**2 + (noise.width_frac * b[:, 2]) ** 2 + cues.extra_u_var) / camera.fx**2
+    var_v = (noise.pixel_sigma**2 + (noise.height_frac * b[:, 3]) ** 2) / camera.fy**2
+    wts = np.column_stack([1 / var_u, np.where(cues.foot, 1 / var_v, 0.0), np.where(cues.top, 1 / var_v, 0.0),
+                           np.full(n, 1 / prior.std**2), np.full(n, 1 / max(prior.pitch_std, 1e-9) ** 2)])
+    # start: along the foot pixel's bearing, at the range the box height implies for a level camera
+    foot_only = project_boxes(camera, world_from_cam, b, noise)
+    dirs = camera.rays(np.column_stack([fu, b[:, 1] + b[:, 3]])) @ world_from_cam.rotation.T
+    bearing = dirs[:, :2] / np.maximum(np.linalg.norm(dirs[:, :2], axis=1, keepdims=True), 1e-12)
+    rng0 = camera.fy * prior.mean / np.maximum(b[:, 3], 1.0)
+    c = world_from_cam.translation
+    start = c[:2] + rng0[:, None] * bearing
+    good_foot = cues.foot & foot_only.valid & ~cues.top
+    start = np.where(good_foot[:, None], np.nan_to_num(foot_only.xy), start)
+    theta = np.column_stack([start, np.full(n, prior.mean), np.zeros(n)])
+    zero = np.zeros(n)
+    for _ in range(prior.iterations):
+        res, jac, front = _residuals(camera, world_from_cam, theta, nb, nt, prior.mean, zero)
+        info = np.einsum("nki,nk,nkj->nij", jac, wts, jac)
+        grad = np.einsum("nki,nk,nk->ni", jac, wts, res)
+        ok = np.linalg.det(info) > 0
+        step = np.zeros_like(theta)
+        step[ok] = np.linalg.solve(info[ok], grad[ok][..., None])[..., 0]
+        theta = theta + step
+    res, jac, front = _residuals(camera, world_from_cam, theta, nb, nt, prior.mean, zero)
+    info = np.einsum("nki,nk,nkj->nij", jac, wts, jac)
+    ok = (np.linalg.det(info) > 0) & front & (cues.foot | cues.top) & np.all(np.isfinite(theta), axis=1)
+    cov = np.full((n, 4, 4), np.nan)
+    cov[ok] = np.linalg.inv(info[ok])
+    pos_cov = cov[:, :2, :2]
+    with np.errstate(invalid="ignore"):
+        big = np.nan_to_num(np.linalg.eigvalsh(np.where(ok[:, None, None], pos_cov, np.eye(2)))[:, -1], nan=np.inf)
+        dist = np.linalg.norm(theta[:, :2] - c[:2], axis=1)
+    valid = ok & (big <= prior.max_position_std**2) & (dist <= noise.max_range)
+    xy = np.where(valid[:, None], theta[:, :2], np.nan)
+    return FloorPoints(xy=xy, cov=np.where(valid[:, None, None], pos_cov, np.nan), valid=valid,
+                       height=np.where(valid, theta[:, 2], np.nan))
+
+
+def _residuals(camera: CameraModel, world_from_cam: RigidTransform, theta: np.ndarray, nb: np.ndarray, nt: np.ndarray,
+               h0: float, zero: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Residuals z - h(θ) (n, 5), Jacobians ∂h/∂θ (n, 5, 4) and whether both points lie in front of the camera."""
+    n = len(theta)
+    foot = np.column_stack([theta[:, :2], zero])
+    head = theta[:, :3].copy()
+    d = theta[:, 3]
+    pf, jf, zf = _normalised(camera, world_from_cam, foot)
+    ph, jh, zh = _normalised(camera, world_from_cam, head)
+    res = np.column_stack([nb[:, 0] - pf[:, 0], nb[:, 1] - pf[:, 1] - d, nt[:, 1] - ph[:, 1] - d, h0 - theta[:, 2], -d])
+    jac = np.zeros((n, 5, 4))
+    jac[:, 0, :2] = jf[:, 0, :2]
+    jac[:, 1, :2] = jf[:, 1, :2]
+    jac[:, 2, :3] = jh[:, 1, :]
+    jac[:, 1:3, 3] = 1.0
+    jac[:, 3, 2] = 1.0
+    jac[:, 4, 3] = 1.0
+    return res, jac, (zf > 1e-6) & (zh > 1e-6)
