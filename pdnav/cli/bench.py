@@ -97,8 +97,29 @@ def _bench_planner(args: argparse.Namespace) -> int:
     return 0
 
 
+def _bench_social(args: argparse.Namespace) -> int:
+    from pdnav_core.bench.social import PLANNERS, TrackerNoise, bench_social, plot
+
+    noise = TrackerNoise(pos_sigma=args.pos_noise, vel_sigma=args.vel_noise, dropout_rate=args.dropout_rate,
+                         latency_s=args.latency)
+    result = bench_social(args.episodes, args.seed, PLANNERS, noise, args.non_yielding)
+    s = result.summary()
+    print(f"{s['episodes']} episodes in {s['seconds']} s")
+    for name in PLANNERS:
+        f = s[name]
+        print(f"  {name:14s} success {f['success_rate']:.3f}  collisions {f['collisions']}  "
+              f"within 0.5 m {f['intrusion_0_5m']}  within 1.2 m {f['intrusion_1_2m']}  "
+              f"min clearance {f['min_distance']} m  time x{f['time_ratio']}  path x{f['path_ratio']}  "
+              f"left passes {f['left_pass_rate']} of {f['head_on_encounters']}")
+    if args.plot:
+        print(f"plot: {plot(result, args.plot)}")
+    _save("social", s, args)
+    print(json.dumps(s))
+    return 0
+
+
 def register(groups: dict[str, argparse._SubParsersAction]) -> None:
-    """Add ``pdnav bench verifier``, ``pdnav bench tracker`` and ``pdnav bench planner``."""
+    """Add ``pdnav bench verifier``, ``pdnav bench tracker``, ``pdnav bench planner`` and ``pdnav bench social``."""
     b = groups["bench"].add_parser(
         "verifier", help="ms per frame at 1, 5, 20, 50 proposals; ends with a JSON line",
         description="Time the CNN verifier (crops included) on 1, 5, 20 and 50 random proposals of one image, "
@@ -138,3 +159,24 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
     b.add_argument("--seed", type=int, default=1, help="random seed")
     _add_results_option(b)
     b.set_defaults(func=_bench_planner)
+
+    b = groups["bench"].add_parser(
+        "social", help="navigation among reactive pedestrians: pdnav vs perfect perception vs no social costs",
+        description="Drive the robot through random crowd scenes (hall, corridor, doorway, plaza; 5-25 "
+                    "social-force pedestrians that react to it) with pdnav's planner under tracker-like noise, "
+                    "with perfect perception and without social costs, on the same episodes; prints success, "
+                    "collisions, personal-space intrusion, time and path ratios and passing sides, writes "
+                    "results/social.json and ends with one JSON line.")
+    b.add_argument("--episodes", type=int, default=200, help="episodes (scene types in turn)")
+    b.add_argument("--seed", type=int, default=0, help="random seed of scenes, crowds and noise")
+    b.add_argument("--non-yielding", type=float, default=0.2, metavar="SHARE",
+                   help="share of pedestrians who ignore the robot")
+    b.add_argument("--pos-noise", type=float, default=0.10, metavar="M", help="tracker position error sigma")
+    b.add_argument("--vel-noise", type=float, default=0.15, metavar="MPS", help="tracker velocity error sigma")
+    b.add_argument("--dropout-rate", type=float, default=0.1, metavar="PER_S",
+                   help="track losses per second per person")
+    b.add_argument("--latency", type=float, default=0.2, metavar="S", help="age of the tracks the planner gets")
+    b.add_argument("--plot", type=Path, default=None, metavar="PNG",
+                   help="write a top-down image of the first four episodes (pdnav planner) to PNG")
+    _add_results_option(b)
+    b.set_defaults(func=_bench_social)

@@ -1,0 +1,152 @@
+"""``pdnav bench social``: scenes, the social-force crowd with the robot in it, tracker noise and the metrics."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from pdnav_core.bench.social import (
+    SCENES, Crowd, Perception, Scene, TrackerNoise, aggregate, bench_social, head_on_passes, make_scene,
+    run_episode, wilson,
+)
+from pdnav_core.errors import ConfigError
+
+
+def _scene(size, start, goal, peds, routes, non_yielding, walls=()) -> Scene:
+    return Scene("test", size, list(walls), start, goal, np.array(peds, dtype=float).reshape(-1, 4), routes, [],
+                 np.array(non_yielding, dtype=bool), max_time_s=20.0)
+
+
+def test_known_collision_non_yielding_person_in_a_narrow_corridor():
+    """A 1.6 m corridor is too narrow to pass a person: the planner finds no path, the robot stops and a
+    non-yielding walker walks into it."""
+    sc = _scene((10.0, 1.6), (1.0, 0.8, 0.0), (9.0, 0.8), [[6.0, 0.8, -1.2, 0.0]], [[(0.3, 0.8)]], [True])
+    e = run_episode(sc, "pdnav_perfect", 0)
+    assert e.collisions == 1
+    assert e.min_distance < 0
+    assert e.intrusion_0_5m > 0
+
+
+def test_yielding_person_reacts_to_the_robot():
+    """The same person, yielding, is pushed back by the robot's social force: the clearance is larger."""
+    sc = _scene((10.0, 1.6), (1.0, 0.8, 0.0), (9.0, 0.8), [[6.0, 0.8, -1.2, 0.0]], [[(0.3, 0.8)]], [True])
+    hard = run_episode(sc, "pdnav_perfect", 0)
+    sc.non_yielding = np.array([False])
+    soft = run_episode(sc, "pdnav_perfect", 0)
+    assert soft.min_distance > hard.min_distance
+
+
+def test_known_clean_pass_person_far_from_the_path():
+    sc = _scene((14.0, 10.0), (1.0, 5.0, 0.0), (13.0, 5.0), [[3.0, 9.0, 1.0, 0.0]], [[(11.0, 9.0)]], [False])
+    e = run_episode(sc, "pdnav", 0)
+    empty = run_episode(sc, "pdnav", 0, people=False)
+    assert e.reached and e.collisions == 0
+    assert e.intrusion_0_5m == 0 and e.intrusion_1_2m == 0
+    assert e.min_distance > 3.0
+    assert e.time_s == pytest.approx(empty.time_s, abs=1.0)
+    assert e.replans_per_s > 0 and e.plan_ms
+
+
+def test_head_on_side_sign():
+    """A robot walking +x passes a person walking -x; above them (y > 0) is the person's RIGHT."""
+    t = np.arange(0, 6, 0.1)
+    for offset, left in ((-1.0, 1), (1.0, 0)):
+        robot = np.stack([-3 + 1.0 * t, np.full_like(t, offset), np.zeros_like(t)], axis=1)
+        person = np.stack([3 - 1.0 * t, np.zeros_like(t), np.full_like(t, -1.0), np.zeros_like(t)], axis=1)
+        assert head_on_passes(robot, person[:, None, :], 0.1) == (1, left)
+    # a person walking the same way is no head-on encounter
+    same = np.stack([-3 + 1.0 * t, np.zeros_like(t), np.ones_like(t), np.zeros_like(t)], axis=1)
+    robot = np.stack([-3 + 1.0 * t, np.full_like(t, 1.0), np.zeros_like(t)], axis=1)
+    assert head_on_passes(robot, same[:, None, :], 0.1) == (0, 0)
+
+
+def test_perception_noise_statistics_and_dropouts():
+    noise = TrackerNoise(pos_sigma=0.2, vel_sigma=0.1, dropout_rate=1.0, dropout_mean_s=0.5, latency_s=0.3)
+    p = Perception(50, noise, 0.1, np.random.default_rng(0))
+    truth = [np.zeros((50, 4)) + k for k in range(400)]
+    errors, seen = [], []
+    for k in range(4, 400):
+        tracks = p.observe(truth[: k + 1])
+        seen.append(len(tracks) / 50)
+        errors += [(tr.x - (k - 3), tr.vx - (k - 3)) for tr in tracks]  # 3 ticks = 0.3 s old
+    e = np.array(errors)
+    assert abs(e[:, 0].std() - 0.2) < 0.03 and abs(e[:, 1].std() - 0.1) < 0.015
+    assert abs(e[:, 0].mean()) < 0.05
+    # stationary visible share of the two-state chain: 1 / (1 + rate * mean_duration)
+    assert np.mean(seen) == pytest.approx(1 / (1 + 1.0 * 0.5), abs=0.06)
+    perfect = Perception(2, TrackerNoise(perfect=True), 0.1, np.random.default_rng(0))
+    assert [(q.x, q.vx) for q in perfect.observe([t[:2] for t in truth[:5]])] == [(4.0, 4.0), (4.0, 4.0)]
+    with pytest.raises(ConfigError):
+        TrackerNoise(tau_s=0).validate()
+
+
+def test_scenes_are_valid_and_walkers_move():
+    rng = np.random.default_rng(3)
+    for kind in SCENES:
+        sc = make_scene(kind, rng)
+        assert 5 <= len(sc.peds) <= 25
+        grid = sc.grid()
+        assert not grid.obstacle[grid.world_to_cell(*sc.start[:2])]
+        assert not grid.obstacle[grid.world_to_cell(*sc.goal)]
+        crowd = Crowd(sc, 0.1)
+        before = crowd.positions()
+        for _ in range(20):
+            crowd.step(np.array(sc.start), np.zeros(2))
+        moved = np.linalg.norm(crowd.positions()[:, :2] - before[:, :2], axis=1)
+        walking = np.array([bool(r) for r in sc.routes])
+        assert (moved[walking] > 0.5).mean() > 0.8
+        if (~walking).any():  # standing groups stay
+            assert moved[~walking].max() < 0.05
+    with pytest.raises(ConfigError):
+        make_scene("mall", rng)
+
+
+def test_wilson_interval_and_aggregate():
+    lo, hi = wilson(10, 10)
+    assert hi == pytest.approx(1.0) and 0.6 < lo < 0.75
+    assert wilson(0, 0) is None
+    t = np.arange(0, 6, 0.1)
+    robot = np.stack([-3 + t, np.full_like(t, -1.0), np.zeros_like(t)], axis=1)
+    person = np.stack([3 - t, np.zeros_like(t), -np.ones_like(t), np.zeros_like(t)], axis=1)[:, None, :]
+    from pdnav_core.bench.social import _figures
+
+    e = _figures("hall", "pdnav", robot, person, True, 5.9, [1.0, 2.0], 0.1, 0.55)
+    assert e.collisions == 0 and e.min_distance == pytest.approx(1.0 - 0.55, abs=1e-6)
+    assert e.head_on == 1 and e.left_passes == 1 and e.jerk == pytest.approx(0.0, abs=1e-6)
+    agg = aggregate([e, e])
+    assert agg["episodes"] == 2 and agg["success_rate"] == 1.0 and agg["left_pass_rate"] == 1.0
+    assert agg["intrusion_0_5m"] == pytest.approx(e.intrusion_0_5m, abs=1e-4) and 0 < e.intrusion_0_5m < 1
+
+
+def test_bench_rejects_bad_input():
+    with pytest.raises(ConfigError):
+        bench_social(0)
+    with pytest.raises(ConfigError):
+        bench_social(1, planners=("dwa",))
+
+
+def test_cli_smoke_json_line(tmp_path):
+    """One episode of each scene type, three planners, one JSON line with the agreed keys, results and plot."""
+    png = tmp_path / "social.png"
+    out = subprocess.run([sys.executable, "-m", "pdnav.cli.main", "bench", "social", "--episodes", "4",
+                          "--results", str(tmp_path), "--plot", str(png)],
+                         capture_output=True, text=True, timeout=400, check=True)
+    s = json.loads(out.stdout.strip().splitlines()[-1])
+    assert s["episodes"] == 4
+    for name in ("pdnav", "pdnav_perfect", "no_social"):
+        f = s[name]
+        assert f["episodes"] == 4
+        for key in ("success_rate", "collisions", "intrusion_0_5m", "intrusion_1_2m", "min_distance",
+                    "time_ratio", "path_ratio", "left_pass_rate"):
+            assert key in f
+        assert 0 <= f["success_rate"] <= 1 and 0 <= f["intrusion_0_5m"] <= f["intrusion_1_2m"] <= 1
+        assert f["time_ratio"] is None or f["time_ratio"] >= 0.9
+        assert math.isfinite(f["min_distance"])
+    assert png.stat().st_size > 10_000
+    assert json.loads((tmp_path / "social.json").read_text())
+    assert not (tmp_path / "file.log").exists()
