@@ -136,7 +136,7 @@ class Scene:
         out = []
         for x0, y0, x1, y1 in rects:
             out += [(x0, x1, y0, y0), (x0, x1, y1, y1), (x0, x0, y0, y1), (x1, x1, y0, y1)]
-        return [line for line in out if line[0] != line[1] or line[2] != line[3]]
+        return list(dict.fromkeys(line for line in out if line[0] != line[1] or line[2] != line[3]))
 
 
 def _walker(rng: np.random.Generator, start: np.ndarray, route: list[tuple[float, float]],
@@ -227,13 +227,15 @@ def _import_pysocialforce() -> Any:
         return sys.modules["pysocialforce"]
     root = logging.getLogger()
     level, handlers = root.level, list(root.handlers)
-    cwd = os.getcwd()
+    cwd, disabled = os.getcwd(), logging.root.manager.disable
     with tempfile.TemporaryDirectory() as tmp:
         os.chdir(tmp)
+        logging.disable(logging.INFO)  # matplotlib logs its setup at DEBUG while the root logger is at DEBUG
         try:
             import pysocialforce
         finally:
             os.chdir(cwd)
+            logging.disable(disabled)
             for h in root.handlers[:]:
                 if h not in handlers:
                     root.removeHandler(h)
@@ -258,8 +260,9 @@ class Crowd:
         self.sim.peds.step_width = dt
         self.alone = None
         if self.n and scene.non_yielding.any():
-            self.alone = psf.Simulator(peds.copy(), groups=scene.groups, obstacles=obstacles)
+            self.alone = psf.Simulator(peds.copy(), groups=scene.groups, obstacles=None)
             self.alone.peds.step_width = dt
+        self.social_index = next(i for i, f in enumerate(self.sim.forces) if type(f) is psf.forces.SocialForce)
 
     def positions(self) -> np.ndarray:
         """(n, 4) x, y, vx, vy of the pedestrians now."""
@@ -279,10 +282,13 @@ class Crowd:
                 st[i, 4:6] = route[k + 1]
         with np.errstate(divide="ignore", invalid="ignore"):  # the library divides by zero speeds, then masks
             self.sim.peds.state = st
-            force = self.sim.compute_forces()
-            if self.alone is not None:
+            parts = [f.get_force() for f in self.sim.forces]
+            force = sum(parts)
+            if self.alone is not None:  # only the social force differs without the robot (it is in no group)
                 self.alone.peds.state = st[: self.n].copy()
-                force[: self.n][self.scene.non_yielding] = self.alone.compute_forces()[self.scene.non_yielding]
+                k = self.social_index
+                ny = self.scene.non_yielding
+                force[: self.n][ny] += (self.alone.forces[k].get_force() - parts[k][: self.n])[ny]
             force[-1] = 0.0
             self.sim.peds.step(force)
         st = self.sim.peds.state
