@@ -69,12 +69,14 @@ def _bench_tracker(args: argparse.Namespace) -> int:
 
     assocs = ("nn", "nnjpda") if args.association == "both" else (args.association,)
     result: dict[str, Any] = {"bench": "tracker", "unit": "ms_per_update_median"}
-    for assoc in assocs:
-        for n in (5, 20, 50):
-            r = time_world_update(n, assoc, frames=args.frames)
-            print(f"{assoc:7s} {n:3d} walkers ({r['tracks']:.0f} confirmed tracks): "
-                  f"median {r['median_ms']:.3f} ms, p90 {r['p90_ms']:.3f} ms per update")
-            result[f"{assoc}_{n}"] = round(r["median_ms"], 4)
+    measurements = ("foot", "foot_height") if args.measurement == "both" else (args.measurement,)
+    for meas in measurements:
+        for assoc in assocs:
+            for n in (5, 20, 50):
+                r = time_world_update(n, assoc, frames=args.frames, measurement=meas)
+                print(f"{meas:11s} {assoc:7s} {n:3d} walkers ({r['tracks']:.0f} confirmed tracks): "
+                      f"median {r['median_ms']:.3f} ms, p90 {r['p90_ms']:.3f} ms per update")
+                result[f"{assoc}_{n}" + ("" if meas == "foot" else f"_{meas}")] = round(r["median_ms"], 4)
     _save("tracker", result, args)
     print(json.dumps(result))
     return 0
@@ -145,6 +147,8 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
     b.add_argument("--frames", type=int, default=300, help="frames timed per size")
     b.add_argument("--association", choices=("nn", "nnjpda", "both"), default="both",
                    help="data association timed: nn, nnjpda or both in turn")
+    b.add_argument("--measurement", choices=("foot", "foot_height", "both"), default="both",
+                   help="floor measurement timed (keys <assoc>_<n> for foot, <assoc>_<n>_foot_height)")
     _add_results_option(b)
     b.set_defaults(func=_bench_tracker)
 

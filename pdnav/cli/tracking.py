@@ -32,6 +32,9 @@ def register(groups: dict) -> None:
     p.add_argument("--calibration", help="calibration file (YAML/JSON) for floor tracking")
     p.add_argument("--camera", help="camera id in --calibration; None = the only one")
     p.add_argument("--association", choices=("nn", "nnjpda"), default="nn", help="data association")
+    p.add_argument("--measurement", choices=("foot", "foot_height"), default="foot",
+                   help="floor measurement: the foot point alone, or fused with the box height and a person-height "
+                        "prior (pdnav_core.geometry.height_prior)")
     p.add_argument("--min-score", type=float, default=None,
                    help="ignore detections scoring below this; None = the MOT preset's ACF threshold")
     p.add_argument("--fps", type=float, default=None, help="frame rate; None = seqinfo.ini frameRate, else 25")
@@ -121,8 +124,7 @@ def _track(args: argparse.Namespace) -> int:
                      if t.misses <= (coast if t.confirmed else 0)]
     else:
         from pdnav_core.geometry import load_calibrations
-        from pdnav_core.tracking.params import WorldTrackerParams
-        from pdnav_core.tracking.presets import MOT_MIN_SCORE
+        from pdnav_core.tracking.presets import mot_world_params
         from pdnav_core.tracking.world import WorldTracker
 
         if not args.calibration:
@@ -131,8 +133,7 @@ def _track(args: argparse.Namespace) -> int:
         cam = args.camera or (next(iter(cals)) if len(cals) == 1 else None)
         if cam not in cals:
             raise ConfigError(f"--camera must name one of {sorted(cals)}")
-        params = WorldTrackerParams(association=args.association, reorder_window_s=0.0,
-                                    min_score=MOT_MIN_SCORE if args.min_score is None else args.min_score)
+        params = mot_world_params(args.association, args.min_score, args.measurement)
         tracker = WorldTracker(cals, params)
         floor = []
         for frame, boxes in _detections(args):

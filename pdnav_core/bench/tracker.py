@@ -11,11 +11,13 @@ from pdnav_core.tracking.synthetic import ceiling_camera, render_boxes
 from pdnav_core.tracking.world import WorldTracker
 
 
-def time_world_update(n_tracks: int, association: str = "nn", frames: int = 300, warmup: int = 20, seed: int = 0) -> dict[str, float]:
+def time_world_update(n_tracks: int, association: str = "nn", frames: int = 300, warmup: int = 20, seed: int = 0,
+                      measurement: str = "foot") -> dict[str, float]:
     """Milliseconds per ``add_detections`` call with ``n_tracks`` walkers in a ceiling camera's view.
 
     Walkers circle (radius 0.5 m, 0.4 m/s) around the points of a grid 1.5 m apart centred in the view of a
     camera 8 m up, so every one stays in view and is detected every frame (15 Hz, 1.5 px pixel noise).
+    ``measurement`` is the floor measurement (``foot`` or ``foot_height``, see WorldTrackerParams).
     Returns the median and 90th percentile after ``warmup`` frames and the confirmed tracks at the end.
     """
     rng = np.random.default_rng(seed)
@@ -26,7 +28,9 @@ def time_world_update(n_tracks: int, association: str = "nn", frames: int = 300,
     phase = rng.uniform(0, 2 * np.pi, n_tracks)
     omega = 0.4 / 0.5
     heights = np.full(n_tracks, 1.75)
-    tracker = WorldTracker({"cam": cal}, WorldTrackerParams(association=association, reorder_window_s=0.0))
+    params = WorldTrackerParams(association=association, reorder_window_s=0.0,  # type: ignore[arg-type]
+                                measurement=measurement)  # type: ignore[arg-type]
+    tracker = WorldTracker({"cam": cal}, params)
     times = []
     for f in range(frames):
         t = f / 15.0

@@ -46,7 +46,7 @@ import numpy as np
 
 from pdnav_core.geometry.camera import CameraModel
 from pdnav_core.geometry.transforms import RigidTransform
-from pdnav_core.geometry.floor import FloorNoise, FloorPoints, project_boxes
+from pdnav_core.geometry.floor import FloorNoise, FloorPoints
 
 
 @dataclass(frozen=True)
@@ -65,7 +65,7 @@ class HeightPrior:
     """σ_δ: std of the calibration's tilt error, as a common row offset of the whole image (rad); 0: exact."""
     max_position_std: float = 5.0
     """Boxes whose largest floor std exceeds this (m) are invalid."""
-    iterations: int = 6
+    iterations: int = 4
     """Gauss-Newton iterations."""
 
 
@@ -137,27 +137,33 @@ def fuse_foot_and_height(
     var_v = (noise.pixel_sigma**2 + (noise.height_frac * b[:, 3]) ** 2) / camera.fy**2
     wts = np.column_stack([1 / var_u, np.where(cues.foot, 1 / var_v, 0.0), np.where(cues.top, 1 / var_v, 0.0),
                            np.full(n, 1 / prior.std**2), np.full(n, 1 / max(prior.pitch_std, 1e-9) ** 2)])
-    # start: along the foot pixel's bearing, at the range the box height implies for a level camera
-    foot_only = project_boxes(camera, world_from_cam, b, noise)
-    dirs = camera.rays(np.column_stack([fu, b[:, 1] + b[:, 3]])) @ world_from_cam.rotation.T
+    # start: along the foot pixel's bearing, at the range the box height implies for a level camera, or at the
+    # foot point's floor hit where the head row is dropped
+    dirs = obs[:n] @ world_from_cam.rotation.T
+    c = world_from_cam.translation
     bearing = dirs[:, :2] / np.maximum(np.linalg.norm(dirs[:, :2], axis=1, keepdims=True), 1e-12)
     rng0 = camera.fy * prior.mean / np.maximum(b[:, 3], 1.0)
-    c = world_from_cam.translation
     start = c[:2] + rng0[:, None] * bearing
-    good_foot = cues.foot & foot_only.valid & ~cues.top
-    start = np.where(good_foot[:, None], np.nan_to_num(foot_only.xy), start)
+    hit = (dirs[:, 2] < -1e-6) & (c[2] > 0)
+    s_hit = np.where(hit, -c[2] / np.where(hit, dirs[:, 2], -1.0), 0.0)
+    use_hit = hit & cues.foot & ~cues.top & (s_hit * np.linalg.norm(dirs[:, :2], axis=1) <= noise.max_range)
+    start = np.where(use_hit[:, None], c[:2] + s_hit[:, None] * dirs[:, :2], start)
     theta = np.column_stack([start, np.full(n, prior.mean), np.zeros(n)])
     zero = np.zeros(n)
     for _ in range(prior.iterations):
         res, jac, front = _residuals(camera, world_from_cam, theta, nb, nt, prior.mean, zero)
-        info = np.einsum("nki,nk,nkj->nij", jac, wts, jac)
-        grad = np.einsum("nki,nk,nk->ni", jac, wts, res)
-        ok = np.linalg.det(info) > 0
-        step = np.zeros_like(theta)
-        step[ok] = np.linalg.solve(info[ok], grad[ok][..., None])[..., 0]
-        theta = theta + step
+        wj = jac * wts[:, :, None]
+        info = wj.transpose(0, 2, 1) @ jac
+        grad = np.einsum("nki,nk->ni", wj, res)
+        try:
+            theta = theta + np.linalg.solve(info, grad[..., None])[..., 0]
+        except np.linalg.LinAlgError:  # a singular box (no range cue): solve the others, leave it
+            ok = np.linalg.det(info) > 0
+            step = np.zeros_like(theta)
+            step[ok] = np.linalg.solve(info[ok], grad[ok][..., None])[..., 0]
+            theta = theta + step
     res, jac, front = _residuals(camera, world_from_cam, theta, nb, nt, prior.mean, zero)
-    info = np.einsum("nki,nk,nkj->nij", jac, wts, jac)
+    info = (jac * wts[:, :, None]).transpose(0, 2, 1) @ jac
     ok = (np.linalg.det(info) > 0) & front & (cues.foot | cues.top) & np.all(np.isfinite(theta), axis=1)
     cov = np.full((n, 4, 4), np.nan)
     cov[ok] = np.linalg.inv(info[ok])
@@ -175,11 +181,13 @@ def _residuals(camera: CameraModel, world_from_cam: RigidTransform, theta: np.nd
                h0: float, zero: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Residuals z - h(θ) (n, 5), Jacobians ∂h/∂θ (n, 5, 4) and whether both points lie in front of the camera."""
     n = len(theta)
-    foot = np.column_stack([theta[:, :2], zero])
-    head = theta[:, :3].copy()
+    pts = np.empty((2 * n, 3))
+    pts[:n, :2] = pts[n:, :2] = theta[:, :2]
+    pts[:n, 2] = zero
+    pts[n:, 2] = theta[:, 2]
+    p, j, z = _normalised(camera, world_from_cam, pts)
+    pf, ph, jf, jh, zf, zh = p[:n], p[n:], j[:n], j[n:], z[:n], z[n:]
     d = theta[:, 3]
-    pf, jf, zf = _normalised(camera, world_from_cam, foot)
-    ph, jh, zh = _normalised(camera, world_from_cam, head)
     res = np.column_stack([nb[:, 0] - pf[:, 0], nb[:, 1] - pf[:, 1] - d, nt[:, 1] - ph[:, 1] - d, h0 - theta[:, 2], -d])
     jac = np.zeros((n, 5, 4))
     jac[:, 0, :2] = jf[:, 0, :2]

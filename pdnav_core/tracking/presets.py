@@ -7,11 +7,19 @@ sensitive ACF model; so does refusing to start a track on a box that overlaps a 
 second, mis-scaled box on a tracked person). ``min_score`` depends on the detector's score scale (ACF units
 here): 30, chosen on these same sequences with the project's own detections (ACF + verifier), above which
 TUD-Campus MOTA falls steeply. The sweeps, with the commands that repeat them: ``results/tracker_presets.json``.
+
+World frame (``mot_world_params``): chosen on TUD-Stadtmitte with the project's own detections and the shipped
+calibration, over the foot-row noise ``FloorNoise.height_frac`` {0.04, 0.06, 0.08, 0.10}, ``max_position_std``
+{1.5, 3, 5} m, ``accel_std`` {0.5, 1} m/s² and both floor measurements; the sweep is in
+``results/tracker_world_presets.json``. A larger foot-row noise needs a larger ``max_position_std``, or tracks
+of people 20-30 m away are deleted as soon as they are born. The ``foot`` measurement is kept: on this camera
+(1.56 m up, at head height) the head row carries no range, and ``foot_height`` scored lower at every setting.
 """
 
 from __future__ import annotations
 
-from pdnav_core.tracking.params import ImageTrackerParams
+from pdnav_core.geometry.floor import FloorNoise
+from pdnav_core.tracking.params import ImageTrackerParams, WorldTrackerParams
 
 MOT_COAST = 5
 """Frames a confirmed track is still reported (its predicted box) without a detection."""
@@ -29,4 +37,22 @@ def mot_image_params(association: str = "nn", min_score: float | None = None) ->
         confirm_window=4,
         max_misses=15,
         birth_max_iou=0.5,
+    )
+
+
+MOT_WORLD_FLOOR_NOISE = FloorNoise(height_frac=0.08)
+"""Foot-row noise for the project's own detections (8% of the box height) at MOT frame rates."""
+
+
+def mot_world_params(association: str = "nn", min_score: float | None = None,
+                     measurement: str = "foot") -> WorldTrackerParams:
+    """World-frame parameters for 25 fps pedestrian sequences (offline: no reorder window); the MOT confirmation
+    and deletion rules of the WorldTrackerParams defaults, a wider foot-row noise and position limit."""
+    return WorldTrackerParams(
+        association=association,  # type: ignore[arg-type]
+        min_score=MOT_MIN_SCORE if min_score is None else min_score,
+        reorder_window_s=0.0,
+        floor_noise=MOT_WORLD_FLOOR_NOISE,
+        max_position_std=3.0,
+        measurement=measurement,  # type: ignore[arg-type]
     )
