@@ -56,10 +56,16 @@ def register(groups: dict) -> None:
     e.set_defaults(func=_eval)
 
     c = groups["top"].add_parser(
-        "calib", help="make a static camera calibration from image<->floor point pairs",
+        "calib", help="make a static camera calibration from image<->floor point pairs, or import a Tsai one",
+        usage="%(prog)s PAIRS --out FILE [options]  |  %(prog)s import-tsai FILE.xml --out FILE [--camera ID]",
         description="Fit a static camera's calibration (floor homography, focal length estimated) to pairs of "
-                    "image points and their floor positions, and write it as a calibration file.")
-    c.add_argument("pairs", help="CSV file, one pair per line: u,v,X,Y (pixels, floor metres); '#' lines ignored")
+                    "image points and their floor positions, and write it as a calibration file. "
+                    "'pdnav calib import-tsai FILE.xml' instead converts a Tsai camera calibration (the XML of "
+                    "PETS 2009: <Geometry>, <Intrinsic>, <Extrinsic>, mm and radians) into a pinhole camera with "
+                    "OpenCV distortion fitted to Tsai's radial model (residual printed), world in metres.")
+    c.add_argument("pairs", help="CSV file, one pair per line: u,v,X,Y (pixels, floor metres); '#' lines "
+                                 "ignored; or the word import-tsai")
+    c.add_argument("tsai_xml", nargs="?", metavar="FILE.xml", help="Tsai XML file (after import-tsai)")
     c.add_argument("--out", required=True, help="calibration file to write (.yaml/.yml or .json)")
     c.add_argument("--camera", default="camera0", help="camera id in the file")
     c.add_argument("--size", default="640x480", help="image size WxH")
@@ -170,6 +176,11 @@ def _calib(args: argparse.Namespace) -> int:
     import numpy as np
 
     from pdnav_core.errors import InputError
+
+    if args.pairs == "import-tsai":
+        return _import_tsai(args)
+    if args.tsai_xml is not None:
+        raise InputError(f"unexpected argument {args.tsai_xml!r} (only 'pdnav calib import-tsai' takes a second one)")
     from pdnav_core.geometry import floor_to_image, save_calibrations, static_calibration_from_floor_points
 
     try:
@@ -186,4 +197,20 @@ def _calib(args: argparse.Namespace) -> int:
     rms = float(np.sqrt(np.mean(np.sum((pix - pairs[:, :2]) ** 2, axis=1))))
     print(f"{args.camera}: f = {cal.camera.fx:.1f} px, camera at ({c[0]:.2f}, {c[1]:.2f}, {c[2]:.2f}) m, "
           f"RMS reprojection {rms:.2f} px over {len(pairs)} pairs; wrote {args.out}")
+    return 0
+
+
+def _import_tsai(args: argparse.Namespace) -> int:
+    from pdnav_core.errors import InputError
+    from pdnav_core.geometry import save_calibrations
+    from pdnav_core.geometry.tsai import read_tsai_xml, tsai_to_calibration
+
+    if args.tsai_xml is None:
+        raise InputError("pdnav calib import-tsai needs the Tsai XML file")
+    conv = tsai_to_calibration(read_tsai_xml(args.tsai_xml))
+    save_calibrations(args.out, {args.camera: conv.calibration})
+    cam, c = conv.calibration.camera, conv.calibration.pose.translation
+    print(f"{args.camera}: fx {cam.fx:.1f} fy {cam.fy:.1f} px, {cam.distortion.size} distortion coefficients, "
+          f"camera at ({c[0]:.2f}, {c[1]:.2f}, {c[2]:.2f}) m; distortion fit residual max {conv.max_residual_px:.3f} "
+          f"px, RMS {conv.rms_residual_px:.3f} px; wrote {args.out}")
     return 0
