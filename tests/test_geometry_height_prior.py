@@ -58,14 +58,12 @@ def test_noise_free_boxes_give_the_person_exactly(height, pitch):
     truth = np.array([[0.5, 4.0], [-1.0, 7.0], [1.0, 11.0]])
     hts = np.array([1.7, 1.6, 1.85])
     foot, head = _pixels(cam, pose, truth, hts)
-    prior = HeightPrior(std=1e-6)
     for i in range(3):  # one box at a time: the person's own height as the prior
         fp = fuse_foot_and_height(cam, pose, _boxes(foot[i:i + 1], head[i:i + 1, 1]), NOISE,
                                   HeightPrior(mean=hts[i], std=0.1), _all_cues(1))
         assert fp.valid.all()
         np.testing.assert_allclose(fp.xy[0], truth[i], atol=1e-6)
         np.testing.assert_allclose(fp.height[0], hts[i], atol=1e-6)
-    assert prior.std > 0
 
 
 @pytest.mark.parametrize("height,pitch,dist,pitch_std", [
