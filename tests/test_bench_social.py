@@ -150,3 +150,11 @@ def test_cli_smoke_json_line(tmp_path):
     assert png.stat().st_size > 10_000
     assert json.loads((tmp_path / "social.json").read_text())
     assert not (tmp_path / "file.log").exists()
+
+
+def test_robot_in_a_wall_fails_the_episode():
+    sc = _scene((10.0, 4.0), (5.0, 2.0, 0.0), (9.0, 2.0), [[2.0, 1.0, 1.0, 0.0]], [[(8.0, 1.0)]], [False],
+                walls=[(4.5, 1.5, 5.5, 2.5)])
+    e = run_episode(sc, "pdnav", 0)
+    assert e.wall_hit and not e.reached
+    assert aggregate([e])["wall_hits"] == 1 and aggregate([e])["success_rate"] == 0.0

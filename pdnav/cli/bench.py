@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -104,7 +105,11 @@ def _bench_social(args: argparse.Namespace) -> int:
 
     noise = TrackerNoise(pos_sigma=args.pos_noise, vel_sigma=args.vel_noise, dropout_rate=args.dropout_rate,
                          latency_s=args.latency)
-    result = bench_social(args.episodes, args.seed, PLANNERS, noise, args.non_yielding)
+    def progress(done: int, seconds: float) -> None:
+        if done % 10 == 0 or done == args.episodes:
+            print(f"  {done}/{args.episodes} episodes, {seconds:.0f} s", file=sys.stderr, flush=True)
+
+    result = bench_social(args.episodes, args.seed, PLANNERS, noise, args.non_yielding, progress)
     s = result.summary()
     print(f"{s['episodes']} episodes in {s['seconds']} s")
     for name in PLANNERS:

@@ -27,7 +27,7 @@ import math
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -318,6 +318,7 @@ class Episode:
     plan_ms: list[float]
     robot: np.ndarray  #: (T, 3)
     people: np.ndarray  #: (T, n, 4)
+    wall_hit: bool = False  #: the robot's centre entered a wall cell (the episode stops there, failed)
     time_ratio: float = math.nan  #: time to goal over the episode without people (successes only)
     path_ratio: float = math.nan
 
@@ -378,10 +379,14 @@ def run_episode(scene: Scene, planner: str, seed: int, noise: TrackerNoise | Non
     history: list[np.ndarray] = []
     poses, plan_ms, reached, t = [], [], False, 0.0
     body = pl.params.robot_radius + PERSON_RADIUS
+    wall_hit = False
     for step in range(int(sc.max_time_s / rp.dt) + 1):
         t = step * rp.dt
         history.append(crowd.positions())
         poses.append(pose.copy())
+        if not grid.contains(pose[0], pose[1]) or grid.obstacle[grid.world_to_cell(pose[0], pose[1])]:
+            wall_hit = True  # the robot's centre entered a wall cell: the episode fails
+            break
         if np.linalg.norm(goal - pose[:2]) <= rp.goal_tolerance_m:
             reached = True
             break
@@ -400,7 +405,9 @@ def run_episode(scene: Scene, planner: str, seed: int, noise: TrackerNoise | Non
         pose = new
     robot_a = np.array(poses)
     people_a = np.array(history).reshape(len(history), crowd.n, 4)
-    return _figures(sc.name, planner, robot_a, people_a, reached, t, plan_ms, rp.dt, body)
+    episode = _figures(sc.name, planner, robot_a, people_a, reached, t, plan_ms, rp.dt, body)
+    episode.wall_hit = wall_hit
+    return episode
 
 
 def _figures(scene: str, planner: str, robot: np.ndarray, people: np.ndarray, reached: bool, t: float,
@@ -457,6 +464,7 @@ def aggregate(episodes: Sequence[Episode]) -> dict[str, Any]:
         "success_rate": round(ok / n, 4) if n else None, "success_ci95": wilson(ok, n),
         "collisions": sum(e.collisions for e in episodes),
         "collision_episodes": sum(e.collisions > 0 for e in episodes),
+        "wall_hits": sum(e.wall_hit for e in episodes),
         "left_pass_rate": round(left / head_on, 4) if head_on else None, "left_pass_ci95": wilson(left, head_on),
         "head_on_encounters": head_on,
         "plan_ms_median": round(float(np.median(ms)), 2) if ms else None,
@@ -488,8 +496,10 @@ class BenchResult:
 
 
 def bench_social(n_episodes: int = 200, seed: int = 0, planners: Sequence[str] = PLANNERS,
-                 noise: TrackerNoise | None = None, non_yielding_share: float = 0.2) -> BenchResult:
-    """Run ``n_episodes`` random episodes (scene types in turn) with each planner on the same episodes."""
+                 noise: TrackerNoise | None = None, non_yielding_share: float = 0.2,
+                 progress: Callable[[int, float], None] | None = None) -> BenchResult:
+    """Run ``n_episodes`` random episodes (scene types in turn) with each planner on the same episodes;
+    ``progress(done, seconds)`` is called after each episode."""
     if n_episodes < 1:
         raise ConfigError(f"--episodes must be >= 1, got {n_episodes}")
     for name in planners:
@@ -506,6 +516,8 @@ def bench_social(n_episodes: int = 200, seed: int = 0, planners: Sequence[str] =
             if e.reached and empty.reached:
                 e.time_ratio, e.path_ratio = e.time_s / empty.time_s, e.path_m / empty.path_m
             episodes[name].append(e)
+        if progress is not None:
+            progress(i + 1, time.perf_counter() - t0)
     return BenchResult(episodes, scenes, time.perf_counter() - t0)
 
 
