@@ -158,3 +158,15 @@ def test_robot_in_a_wall_fails_the_episode():
     e = run_episode(sc, "pdnav", 0)
     assert e.wall_hit and not e.reached
     assert aggregate([e])["wall_hits"] == 1 and aggregate([e])["success_rate"] == 0.0
+
+
+def test_walkers_leave_the_scene_at_their_destination():
+    sc = _scene((10.0, 4.0), (1.0, 2.0, 0.0), (9.0, 2.0), [[5.0, 1.0, 1.2, 0.0]], [[(8.0, 1.0)]], [False])
+    crowd = Crowd(sc, 0.1)
+    p = Perception(1, TrackerNoise(perfect=True), 0.1, np.random.default_rng(0))
+    history = []
+    for _ in range(60):
+        crowd.step(np.array(sc.start), np.zeros(2))
+        history.append(crowd.positions())
+    assert history[-1][0, 0] > 1000 and p.observe(history) == []
+    assert len(p.observe(history[:5])) == 1

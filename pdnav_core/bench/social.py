@@ -7,7 +7,8 @@ Pedestrians follow the Extended Social Force model of ``pysocialforce`` (Helbing
 
 where the robot is one more agent ``b`` (its row of the state is overwritten with the robot's true pose and
 velocity every step), so pedestrians react to it; a share of *non-yielding* pedestrians gets the forces of a
-scene without the robot. Pedestrians walk through a list of waypoints (the next one once within 0.8 m).
+scene without the robot. Pedestrians walk through a list of waypoints (the next one once within 0.8 m) and leave
+the scene at the last one (they would otherwise stand there, e.g. on the robot's goal at a corridor's end).
 
 The robot is a unicycle following pdnav's plan by pure pursuit (:func:`pdnav_core.planning.sim.pure_pursuit`,
 speed and turn-rate limits in :class:`~pdnav_core.planning.sim.RobotParams`) and replans as the planner service
@@ -43,6 +44,8 @@ PLANNERS = ("pdnav", "pdnav_perfect", "no_social")
 RESOLUTION = 0.1  #: map cell size of the benchmark's scenes [m]
 PERSON_RADIUS = 0.3  #: pedestrian body radius (the planner's ``SocialParams.body_radius``) [m]
 WAYPOINT_REACHED_M = 0.8  #: a pedestrian switches to its next waypoint within this distance
+EXIT_M = 0.6  #: a walker this close to its last waypoint leaves the scene (parked far away, no longer tracked)
+PARKED = 1e4  #: coordinate where pedestrians who left the scene are parked [m]
 
 
 @dataclass(frozen=True)
@@ -85,10 +88,12 @@ class Perception:
         self.delay = int(round(noise.latency_s / dt))
 
     def observe(self, history: Sequence[np.ndarray]) -> list[Person]:
-        """Tracks from ``history`` (one (n, 4) x, y, vx, vy array per tick, the last is now)."""
+        """Tracks from ``history`` (one (n, 4) x, y, vx, vy array per tick, the last is now); pedestrians who
+        have left the scene (parked at :data:`PARKED`) are not tracked."""
         n = self.noise
+        present = history[-1][:, 0] < PARKED / 2
         if n.perfect:
-            return [Person(*map(float, s), id=i) for i, s in enumerate(history[-1])]
+            return [Person(*map(float, s), id=i) for i, s in enumerate(history[-1]) if present[i]]
         sig = np.array([n.pos_sigma] * 2 + [n.vel_sigma] * 2)
         self.err = self.a * self.err + math.sqrt(1 - self.a**2) * sig * self.rng.normal(size=self.err.shape)
         p_drop = 1 - math.exp(-n.dropout_rate * self.dt)
@@ -96,7 +101,7 @@ class Perception:
         u = self.rng.random(len(self.visible))
         self.visible = np.where(self.visible, u >= p_drop, u < p_back)
         state = history[max(len(history) - 1 - self.delay, 0)] + self.err
-        return [Person(*map(float, s), id=i) for i, s in enumerate(state) if self.visible[i]]
+        return [Person(*map(float, s), id=i) for i, s in enumerate(state) if self.visible[i] and present[i]]
 
 
 @dataclass
@@ -292,6 +297,10 @@ class Crowd:
             force[-1] = 0.0
             self.sim.peds.step(force)
         st = self.sim.peds.state
+        for i, route in enumerate(self.scene.routes):  # walkers at their destination leave the scene
+            if route and self.next_wp[i] == len(route) - 1 and math.dist(st[i, :2], route[-1]) < EXIT_M:
+                st[i, :6] = (PARKED + 10 * i, PARKED, 0, 0, PARKED + 10 * i, PARKED)
+        self.sim.peds.state = st
         bad = ~np.isfinite(st[: self.n, :4]).all(axis=1)
         if bad.any():
             raise RuntimeError(f"pysocialforce produced non-finite states for pedestrians {np.flatnonzero(bad)}")
@@ -536,7 +545,7 @@ def plot(result: BenchResult, out: str | Path, count: int = 4, planner: str = "p
         w, h = scene.size
         ax.imshow(grid.obstacle, origin="lower", extent=(0, w, 0, h), cmap="Greys", vmin=0, vmax=1.5)
         for k in range(ep.people.shape[1]):
-            tr = ep.people[:, k, :2]
+            tr = ep.people[:, k, :2][ep.people[:, k, 0] < PARKED / 2]
             color = "tab:orange" if scene.non_yielding[k] else "tab:green"
             ax.plot(tr[:, 0], tr[:, 1], "-", color=color, lw=1)
             for i in range(0, len(tr), max(len(tr) // 4, 1)):
