@@ -32,7 +32,8 @@ def _options(parser: argparse.ArgumentParser) -> list[argparse.Action]:
 
 def test_the_tree_holds_every_command() -> None:
     names = {path for path, _ in PARSERS}
-    assert {"pdnav detect", "pdnav track", "pdnav calib", "pdnav sim", "pdnav train acf", "pdnav train acf-modify",
+    assert {"pdnav detect", "pdnav track", "pdnav calib fit", "pdnav calib import-tsai", "pdnav sim",
+            "pdnav train acf", "pdnav train acf-modify",
             "pdnav train verifier", "pdnav eval detect", "pdnav eval track", "pdnav eval verifier",
             "pdnav export verifier", "pdnav bench acf", "pdnav bench acf-small-people", "pdnav bench verifier",
             "pdnav bench tracker", "pdnav bench planner", "pdnav serve ingest", "pdnav run"} <= names

@@ -24,7 +24,8 @@ def test_calibration_from_tud_floor_points_and_world_tracking(shared, tmp_path, 
     pairs = tmp_path / "pairs.csv"
     np.savetxt(pairs, _pairs(gt), delimiter=",", fmt="%.4f")
     calib = tmp_path / "stadtmitte.yaml"
-    assert main(["calib", str(pairs), "--out", str(calib), "--camera", "stadtmitte", "--max-reprojection", "5"]) == 0
+    assert main(["calib", "fit", str(pairs), "--out", str(calib), "--camera", "stadtmitte",
+                 "--max-reprojection", "5"]) == 0
     cal = load_calibrations(calib)["stadtmitte"]
     assert 1.0 < cal.pose.translation[2] < 2.5  # a camera at about eye level
 

@@ -56,21 +56,25 @@ def register(groups: dict) -> None:
     e.set_defaults(func=_eval)
 
     c = groups["top"].add_parser(
-        "calib", help="make a static camera calibration from image<->floor point pairs, or import a Tsai one",
-        usage="%(prog)s PAIRS --out FILE [options]  |  %(prog)s import-tsai FILE.xml --out FILE [--camera ID]",
-        description="Fit a static camera's calibration (floor homography, focal length estimated) to pairs of "
-                    "image points and their floor positions, and write it as a calibration file. "
-                    "'pdnav calib import-tsai FILE.xml' instead converts a Tsai camera calibration (the XML of "
-                    "PETS 2009: <Geometry>, <Intrinsic>, <Extrinsic>, mm and radians) into a pinhole camera with "
-                    "OpenCV distortion fitted to Tsai's radial model (residual printed), world in metres.")
-    c.add_argument("pairs", help="CSV file, one pair per line: u,v,X,Y (pixels, floor metres); '#' lines "
-                                 "ignored; or the word import-tsai")
-    c.add_argument("tsai_xml", nargs="?", metavar="FILE.xml", help="Tsai XML file (after import-tsai)")
-    c.add_argument("--out", required=True, help="calibration file to write (.yaml/.yml or .json)")
-    c.add_argument("--camera", default="camera0", help="camera id in the file")
-    c.add_argument("--size", default="640x480", help="image size WxH")
-    c.add_argument("--max-reprojection", type=float, default=5.0, help="largest RMS reprojection error, px")
-    c.set_defaults(func=_calib)
+        "calib", help="make a camera calibration file: fit one to point pairs, or import a Tsai one",
+        description="Make a pdnav camera calibration file (YAML/JSON): `fit` a static camera to image<->floor point "
+                    "pairs, or `import-tsai` a Tsai calibration.")
+    sub = c.add_subparsers(dest="target", metavar="TARGET", required=True)
+    f = sub.add_parser("fit", help="a static camera from image<->floor point pairs",
+                       description="Fit a static camera's calibration (floor homography, focal length estimated) to "
+                                   "pairs of image points and their floor positions.")
+    f.add_argument("pairs", help="CSV file, one pair per line: u,v,X,Y (pixels, floor metres); '#' lines ignored")
+    f.add_argument("--size", default="640x480", help="image size WxH")
+    f.add_argument("--max-reprojection", type=float, default=5.0, help="largest RMS reprojection error, px")
+    t = sub.add_parser("import-tsai", help="a Tsai camera calibration (PETS 2009 XML)",
+                       description="Convert a Tsai camera calibration (the XML of PETS 2009: <Geometry>, <Intrinsic>, "
+                                   "<Extrinsic>, mm and radians) into a pinhole camera with OpenCV distortion fitted "
+                                   "to Tsai's radial model (residual printed), world in metres.")
+    t.add_argument("tsai_xml", metavar="FILE.xml", help="Tsai XML file")
+    for q, fn in ((f, _calib), (t, _import_tsai)):
+        q.add_argument("--out", required=True, help="calibration file to write (.yaml/.yml or .json)")
+        q.add_argument("--camera", default="camera0", help="camera id in the file")
+        q.set_defaults(func=fn)
 
 
 def _sequence(path: str):
@@ -177,10 +181,6 @@ def _calib(args: argparse.Namespace) -> int:
 
     from pdnav_core.errors import InputError
 
-    if args.pairs == "import-tsai":
-        return _import_tsai(args)
-    if args.tsai_xml is not None:
-        raise InputError(f"unexpected argument {args.tsai_xml!r} (only 'pdnav calib import-tsai' takes a second one)")
     from pdnav_core.geometry import floor_to_image, save_calibrations, static_calibration_from_floor_points
 
     try:
@@ -201,12 +201,9 @@ def _calib(args: argparse.Namespace) -> int:
 
 
 def _import_tsai(args: argparse.Namespace) -> int:
-    from pdnav_core.errors import InputError
     from pdnav_core.geometry import save_calibrations
     from pdnav_core.geometry.tsai import read_tsai_xml, tsai_to_calibration
 
-    if args.tsai_xml is None:
-        raise InputError("pdnav calib import-tsai needs the Tsai XML file")
     conv = tsai_to_calibration(read_tsai_xml(args.tsai_xml))
     save_calibrations(args.out, {args.camera: conv.calibration})
     cam, c = conv.calibration.camera, conv.calibration.pose.translation
