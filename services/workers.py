@@ -20,12 +20,12 @@ from __future__ import annotations
 
 import threading
 import time
-from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any, Sequence
 
 from pdnav_core.errors import ConfigError
 from pdnav_core.schema import DEFAULT_MAX_BOXES, DEFAULT_MAX_PIXELS, MAX_CAMERAS, Limits, check_camera_key
+from pdnav_core.stream.hold import HoldBuffer
 from pdnav_core.stream.share import WorkerShare
 from services.common import ServiceRuntime
 from services.config import option
@@ -142,16 +142,15 @@ class StageOutput:
     def __init__(self, rt: ServiceRuntime, kind: str) -> None:
         self.rt = rt
         self.kind = kind
-        self._publishers: OrderedDict[str, Any] = OrderedDict()  # least recently used first
+        self._publishers: HoldBuffer[str, Any] = HoldBuffer(MAX_CAMERAS)  # least recently used first out
 
     def publish(self, msg: Any, stages: dict[str, float]) -> None:
         """Send ``msg`` (with ``camera`` and capture ``stamp``); ``stages`` are this stage's timings (s)."""
         pub = self._publishers.get(msg.camera)
         if pub is None:
-            pub = self._publishers[msg.camera] = self.rt.data_publisher(self.rt.keys.cam(msg.camera, self.kind))
-            while len(self._publishers) > MAX_CAMERAS:
-                self._publishers.popitem(last=False)[1].undeclare()
-        self._publishers.move_to_end(msg.camera)
+            pub = self.rt.data_publisher(self.rt.keys.cam(msg.camera, self.kind))
+        for gone in self._publishers.put(msg.camera, pub):  # past MAX_CAMERAS: the least recently used goes
+            gone.undeclare()
         pub.put(msg.encode())
         stats = self.rt.stats
         stats.count("processed")
