@@ -33,7 +33,8 @@ from pdnav_core.schema import MESSAGE_TYPES, Goal, Plan, SchemaError, Track, Tra
 from services.common import open_router
 from pdnav.launch import Launcher
 from pdnav.pipeline import _drain
-from test_viewer import CALIBRATION, PLANNER_ARGS, GtDetector, wait_until
+from helpers import wait_until
+from test_viewer import CALIBRATION, PLANNER_ARGS, GtDetector
 
 ROOT = "pdnav/rec"
 
@@ -310,7 +311,8 @@ def test_record_live_pipeline_then_replay_into_tracker_and_planner_gives_the_sam
         # 150 frames at 15 fps: 10 s of pipeline
         launcher.start("ingest", [str(sequence), "--camera", "cam0", "--calibration", str(CALIBRATION),
                                   "--pace", "realtime", "--fps", "15", "--max-frames", "150"])
-        wait_until(lambda: launcher.procs["ingest"].poll() is not None, 60, "ingest to play 150 frames")
+        assert wait_until(lambda: launcher.procs["ingest"].poll() is not None, 60), \
+            "timed out: ingest did not play 150 frames"
         _drain(live, idle=1.5)
         detector.close()
         assert launcher.stop("recorder", signal.SIGINT, timeout=20) == 0

@@ -19,13 +19,14 @@ import threading
 import time
 import urllib.request
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import cv2
 import numpy as np
 import pytest
 
 from pdnav_core.io.mot import read_detections
+from helpers import wait_until
 from pdnav_core.schema import Detections, Frame, Keys
 from services.common import free_port
 from pdnav.launch import Launcher
@@ -180,14 +181,6 @@ PAGE_STATE = """(() => {
 })()"""
 
 
-def wait_until(cond: Callable[[], bool], timeout: float, what: str) -> None:
-    deadline = time.time() + timeout
-    while not cond():
-        if time.time() > deadline:
-            raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
-        time.sleep(0.1)
-
-
 def get_json(url: str) -> Any:
     with urllib.request.urlopen(url, timeout=5) as r:
         return json.loads(r.read())
@@ -201,7 +194,7 @@ def start_viewer(launcher: Launcher, port: int, extra: list[str] | None = None) 
     launcher.start("viewer", ["--port", str(port), *(extra or [])])
     launcher.wait_alive(["viewer"], timeout=60)
     url = f"http://127.0.0.1:{port}/"
-    wait_until(lambda: _reachable(url + "api/state"), 20, "the viewer's HTTP server")
+    assert wait_until(lambda: _reachable(url + "api/state"), 20), "timed out waiting for the viewer's HTTP server"
     return url
 
 
@@ -236,7 +229,8 @@ def test_viewer_without_data_shows_waiting_state(tmp_path):
         finally:
             browser.close()
         own_stats = launcher.keys.stats("viewer", "viewer")
-        wait_until(lambda: own_stats in heard, 10, "the viewer's own stats (published every second)")
+        assert wait_until(lambda: own_stats in heard, 10), \
+            "timed out waiting for the viewer's own stats (published every second)"
         sub.undeclare()
     assert heard == {launcher.keys.stats("viewer", "viewer")}  # it publishes its own stats and nothing else
     assert shot.shape[0] > 300 and shot.std() > 5  # something is drawn, not a blank page
