@@ -9,6 +9,7 @@ the end, and whether tracks and fresh plans flowed in every window of the run.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -48,14 +49,11 @@ class SoakMonitor:
     """Samples a running pipeline every ``period`` seconds; pass it as ``run_pipeline(..., on_tick=monitor)``."""
 
     period: float = 5.0
-    clock: Any = None
     samples: list[SoakSample] = field(default_factory=list)
     _t0: float | None = None
 
     def __call__(self, launcher: Any, probe: Any) -> None:
-        import time
-
-        now = (self.clock or time.time)()
+        now = time.time()
         if self._t0 is None:
             self._t0 = now
         if self.samples and now - self._t0 - self.samples[-1].t < self.period:
