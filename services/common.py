@@ -122,6 +122,16 @@ def token_exists(session: Any, key: str, timeout: float = 1.0) -> bool:
     return any(reply.ok is not None for reply in session.liveliness().get(key, timeout=timeout))
 
 
+def lower_priority(service: str, nice: int) -> None:
+    """Lower this process's CPU priority by ``nice`` (an observer's ``--nice``: on a busy machine the pipeline goes
+    first); ConfigError when the system refuses (a negative increment needs privileges)."""
+    if nice:
+        try:
+            os.nice(nice)
+        except OSError as exc:
+            raise ConfigError(f"{service} --nice {nice}: {exc}") from None
+
+
 def default_instance() -> str:
     """``<hostname>-<pid>``, restricted to key-safe characters."""
     return re.sub(r"[^A-Za-z0-9_.\-]", "_", f"{socket.gethostname()}-{os.getpid()}")

@@ -28,10 +28,9 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from pdnav_core.errors import ConfigError
 from pdnav_core.stream.display import (DEFAULT_FRAME_MEMORY_MB, DEFAULT_MAX_CAMERAS, ViewerLimits, ViewerState,
                                        load_floor_map)
-from services.common import ServiceRuntime, ZenohOptions
+from services.common import ServiceRuntime, ZenohOptions, lower_priority
 from services.config import group, option
 from services.viewer_http import DEFAULT_IDLE_TIMEOUT_S, DEFAULT_MAX_CONNECTIONS, HttpHooks, HttpPolicy, start_http
 
@@ -81,15 +80,9 @@ class ViewerConfig:
 
 # ---------------------------------------------------------------------------------------------- serve
 def serve(config: ViewerConfig) -> int:
-    import os
-
     import zenoh
 
-    if config.nice:
-        try:
-            os.nice(config.nice)
-        except OSError as exc:  # a negative increment needs privileges
-            raise ConfigError(f"viewer --nice {config.nice}: {exc}") from None
+    lower_priority("viewer", config.nice)
 
     floor_map, map_png = load_floor_map(config.map) if config.map else (None, None)
     calibrations = {}

@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 
 from pdnav.cli.config_args import config_command
-from services import ingest, planner, proposal, tracker, verifier, viewer
+from services import foxglove, ingest, planner, proposal, tracker, verifier, viewer
 
 SERVICES = {
     "ingest": (ingest.IngestConfig, ingest.serve,
@@ -24,6 +24,9 @@ SERVICES = {
                 "human-aware planner: tracks + robot/pose + robot/goal -> robot/plan"),
     "viewer": (viewer.ViewerConfig, viewer.serve,
                "live web page: camera frames with boxes and track ids, floor view, service stats (reads only)"),
+    "foxglove": (foxglove.FoxgloveConfig, foxglove.serve,
+                 "Foxglove live view over its WebSocket protocol: images with boxes, people, robot, path, frames, "
+                 "map, stats (reads only)"),
 }
 """Service name -> (its config, its serve function, what it does)."""
 
