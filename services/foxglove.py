@@ -48,14 +48,11 @@ class FoxgloveConfig:
 def serve(config: FoxgloveConfig) -> int:
     import foxglove
 
-    from pdnav_core.foxglove.bridge import REPEAT_S, FoxgloveBridge
+    from pdnav_core.foxglove.bridge import REPEAT_S, FoxgloveBridge, scene_files
     from pdnav_core.foxglove.sink import FoxgloveSink
-    from pdnav_core.geometry.calibration import load_calibrations
-    from pdnav_core.planning.grid import OccupancyGrid
 
     lower_priority("foxglove", config.nice)
-    floor_map = OccupancyGrid.from_yaml(config.map) if config.map else None
-    calibrations = load_calibrations(config.calibration) if config.calibration else {}
+    calibrations, floor_map = scene_files(config.calibration, config.map)
     rt = ServiceRuntime("foxglove", config.zenoh)
     k = rt.keys
     bridge = FoxgloveBridge(k, calibrations, floor_map, config.max_cameras)

@@ -32,9 +32,9 @@ GROUPS = {
     "bench": ("benchmarks that print timings, ending with one JSON line",
               "Time one part of pdnav or the whole pipeline; each benchmark prints its figures and ends with one "
               "JSON line."),
-    "export": ("convert trained weights for fast inference (verifier: int8 ONNX)",
-               "Convert trained weights for fast inference: verifier writes the int8 ONNX export next to the "
-               "weights."),
+    "export": ("convert weights for fast inference (verifier: int8 ONNX) or recordings for ROS 2 (ros2)",
+               "Convert trained weights for fast inference (verifier writes the int8 ONNX export next to the "
+               "weights) or a recording into another tool's format (ros2: a ROS 2 bag)."),
     "serve": ("run one pipeline service as a process on Zenoh",
               "Run one pipeline service as a process on Zenoh (see docs/WIRE_SCHEMA.md for what each one "
               "subscribes to and publishes)."),

@@ -25,7 +25,7 @@ import numpy as np
 from foxglove.messages import FrameTransforms
 
 from pdnav_core.foxglove import convert
-from pdnav_core.geometry.calibration import Calibration
+from pdnav_core.geometry.calibration import Calibration, load_calibrations
 from pdnav_core.geometry.floor import foot_pixels
 from pdnav_core.planning.grid import OccupancyGrid
 from pdnav_core.schema import (MAX_CAMERAS, CameraInfo, Detections, Frame, Keys, LimitError, Plan, RobotPose,
@@ -62,6 +62,12 @@ def image_topic(camera: str) -> str:
 
 def annotations_topic(camera: str) -> str:
     return f"/pdnav/{camera}/annotations"
+
+
+def scene_files(calibration: str | None, floor_map: str | None) -> tuple[dict[str, Calibration], OccupancyGrid | None]:
+    """The calibrations and floor map a bridge draws, from a calibration file and a ROS map YAML (each optional)."""
+    return (load_calibrations(calibration) if calibration else {},
+            OccupancyGrid.from_yaml(floor_map) if floor_map else None)
 
 
 Output = tuple[str, Any]

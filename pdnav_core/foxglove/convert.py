@@ -57,10 +57,15 @@ def stamp(seconds: float) -> Timestamp:
     return Timestamp.from_epoch_secs(seconds)
 
 
-def track_color(track_id: int, alpha: float = 0.8) -> Color:
-    """The colour of track ``track_id`` (a fixed palette, so an id keeps its colour)."""
+def track_rgb(track_id: int) -> tuple[float, float, float]:
+    """The colour of track ``track_id`` (a fixed palette, so an id keeps its colour), RGB in 0..1."""
     r, g, b = _PALETTE[track_id % len(_PALETTE)]
-    return Color(r=float(r), g=float(g), b=float(b), a=alpha)
+    return float(r), float(g), float(b)
+
+
+def track_color(track_id: int, alpha: float = 0.8) -> Color:
+    r, g, b = track_rgb(track_id)
+    return Color(r=r, g=g, b=b, a=alpha)
 
 
 def _quaternion(rotation: np.ndarray) -> Quaternion:
@@ -131,12 +136,13 @@ def annotations(det: Detections, feet: Mapping[int, tuple[float, float]] | None 
 
 
 # ------------------------------------------------------------------------------------------------- scene
-def _ellipse(x: float, y: float, cov: np.ndarray) -> list[Point3]:
+def ellipse(x: float, y: float, cov: np.ndarray, closed: bool = False) -> np.ndarray:
+    """ELLIPSE_POINTS points (x, y) of the ELLIPSE_SIGMA ring of covariance ``cov`` around (x, y); ``closed``
+    repeats the first point at the end (for a line strip)."""
     vals, vecs = np.linalg.eigh(np.asarray(cov, dtype=np.float64))
     radii = ELLIPSE_SIGMA * np.sqrt(np.clip(vals, 0.0, None))
-    a = np.linspace(0.0, 2 * np.pi, ELLIPSE_POINTS, endpoint=False)
-    pts = (vecs @ (radii[:, None] * np.stack([np.cos(a), np.sin(a)]))).T + [x, y]
-    return [Point3(x=float(px), y=float(py), z=0.02) for px, py in pts]
+    a = np.linspace(0.0, 2 * np.pi, ELLIPSE_POINTS + closed, endpoint=closed)
+    return (vecs @ (radii[:, None] * np.stack([np.cos(a), np.sin(a)]))).T + [x, y]
 
 
 def person_entity(track: Any, t: Timestamp) -> SceneEntity:
@@ -155,7 +161,8 @@ def person_entity(track: Any, t: Timestamp) -> SceneEntity:
                                      bottom_scale=1.0, top_scale=1.0, color=color)],
         arrows=arrows,
         lines=[LinePrimitive(type=LinePrimitiveLineType.LineLoop, thickness=0.03,
-                             points=_ellipse(track.x, track.y, track.cov), color=color)],
+                             points=[Point3(x=float(px), y=float(py), z=0.02)
+                                     for px, py in ellipse(track.x, track.y, track.cov)], color=color)],
         texts=[TextPrimitive(pose=_pose(track.x, track.y, PERSON_HEIGHT_M + 0.3), billboard=True, font_size=16.0,
                              scale_invariant=True, color=TEXT_COLOR, text=str(track.id))])
 

@@ -18,7 +18,7 @@ from pdnav_core.errors import DataNotFoundError, InputError
 from pdnav_core.foxglove.bridge import FoxgloveBridge, Output
 from pdnav_core.geometry.calibration import Calibration
 from pdnav_core.planning.grid import OccupancyGrid
-from pdnav_core.recording import message_type
+from pdnav_core.recording import RecordingReader, message_type
 from pdnav_core.schema import SCHEMA_VERSION, Keys, ServiceStats, fields_schema
 
 FOXGLOVE_PROFILE = ""
@@ -114,3 +114,16 @@ class FoxgloveRecordingWriter:
 
     def __exit__(self, *exc: Any) -> None:
         self.close()
+
+
+def convert_recording(source: str | Path, out: str | Path, calibrations: Mapping[str, Calibration] | None = None,
+                      floor_map: OccupancyGrid | None = None) -> dict[str, int]:
+    """Write the pdnav recording ``source`` (msgpack or JSON profile) as the Foxglove recording ``out``, every
+    message at its recorded receive time; returns the messages written per topic. The source is read through
+    once first, so a truncated or corrupt one fails (RecordingError) before ``out`` is written."""
+    reader = RecordingReader(source)
+    info = reader.check()
+    with FoxgloveRecordingWriter(out, info.root or "pdnav/default", calibrations, floor_map) as writer:
+        for sample in reader.samples():
+            writer.write(sample.key, sample.payload, sample.time)
+    return dict(writer.counts)
