@@ -53,7 +53,7 @@ def test_detect_reports_missing_verifier_weights(folder, tmp_path, capsys):
 
 
 def test_detect_reports_missing_default_model(folder, tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(detector_mod, "DEFAULT_MODEL", tmp_path / "acf_default.npz")
+    monkeypatch.setitem(detector_mod.SHIPPED, "large", tmp_path / "acf_default.npz")
     assert main(["detect", str(folder), "--out", str(tmp_path / "d.txt"), "--no-verifier"]) == 2
     assert "pdnav train acf" in capsys.readouterr().err
 
@@ -64,6 +64,16 @@ def test_bench_ends_with_json_line(folder, mat_path, capsys):
     result = json.loads(last)
     assert result["frames"] == 1 and result["ms_per_frame"] > 0  # 3 frames, 2 of them warm-up
     assert result["fps"] == pytest.approx(1000 / result["ms_per_frame"], rel=1e-3)
+
+
+def test_bench_compares_detectors_in_one_call(folder, capsys):
+    """--compare times more detectors on the same frames; each gets its ratio to --acf-model."""
+    assert main(["bench", "acf", str(folder), "--acf-model", "large", "--compare", "default",
+                 "--compare", "upsampled"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["model"] == "large" and [c["model"] for c in result["compare"]] == ["default", "upsampled"]
+    for c in result["compare"]:
+        assert c["ratio"] == pytest.approx(c["ms_per_frame"] / result["ms_per_frame"], rel=1e-2)
 
 
 @pytest.mark.parametrize("name", ["AcfCaltech+", "LdcfCaltech"])

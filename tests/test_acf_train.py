@@ -189,3 +189,48 @@ def test_caltech_options_are_validated() -> None:
         TrainConfig(shrink=2, ldcf=(4, 4))
     with pytest.raises(ConfigError, match="shrink must be one of"):
         TrainConfig(shrink=3)
+
+
+def test_cli_trains_small_window_model(tiny_data: tuple[Path, Path], tmp_path: Path) -> None:
+    """`pdnav train acf --model-ds 50,20.5 --model-ds-pad 64,32`: the 50-px model of the default detector, trained on
+    the same window regions resampled to 96 x 64; its options are the toolbox's small geometry and it finds boxes
+    from 50 px."""
+    from pdnav_core.acf.detector import AcfDetector
+    from pdnav_core.acf.model import load_model
+    from pdnav.cli.main import main
+
+    pos, neg = tiny_data
+    out = tmp_path / "small.npz"
+    rc = main(["train", "acf", "--out", str(out), "--pos-dir", str(pos), "--neg-dir", str(neg), "--n-weak", "4,8",
+               "--n-neg", "60", "--n-acc-neg", "100", "--n-per-neg", "10", "--model-ds", "50,20.5",
+               "--model-ds-pad", "64,32"])
+    assert rc == 0
+    model = load_model(out)
+    o = model.opts
+    assert o.model_ds == (50.0, 20.5) and o.model_ds_pad == (64, 32) and o.pyramid.min_ds == (50.0, 20.5)
+    assert o.pyramid.pad == (8, 8) and model.n_features == 16 * 8 * 10
+    img = cv2.imread(str(sorted(neg.iterdir())[0]))[:, :, ::-1].copy()
+    boxes = AcfDetector(model).detect(img)
+    assert boxes.shape[0] > 0 and boxes[:, 3].min() == pytest.approx(50.0, abs=0.5)
+
+
+def test_small_window_positives_are_the_large_ones_resampled(tiny_data: tuple[Path, Path]) -> None:
+    """The 96 x 64 positives are the 192 x 128 window regions resampled in one imResample: downsampling the
+    large window by 2 lands within a few grey levels of them (two bilinear passes against one)."""
+    from pdnav_core.acf.channels import im_resample
+
+    pos, _ = tiny_data
+    big = W.inria_positive_windows(pos, limit=3)
+    small = W.inria_positive_windows(pos, limit=3, out_hw=W.train_window_hw((64, 32)))
+    assert small.shape == (3, 96, 64, 3)
+    halved = np.stack([im_resample(b, 96, 64) for b in big])
+    assert np.abs(halved.astype(int) - small.astype(int)).mean() < 3
+
+
+def test_window_geometry_must_match_the_inria_proportions() -> None:
+    from pdnav_core.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="must sit in model_ds_pad"):
+        TrainConfig(model_ds=(50.0, 25.0), model_ds_pad=(64, 32))
+    with pytest.raises(ConfigError, match="2:1"):
+        TrainConfig(model_ds=(50.0, 41.0), model_ds_pad=(64, 64))

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 from pathlib import Path
 
 from pdnav.cli.options import add_acf_model, add_input, add_verifier_options, load_verifier_of, shared_default
@@ -42,6 +41,9 @@ def register(groups: dict) -> None:
                     "prints median, mean and min ms per frame and ends with one JSON line.")
     add_bench_input(b)
     add_acf_model(b)
+    b.add_argument("--compare", action="append", default=[], metavar="ACF_MODEL",
+                   help="also time this detector (any --acf-model value; repeatable) in the same call, alternating "
+                        "with --acf-model on every frame; ratios are against --acf-model")
     b.add_argument("--exact", action="store_true", help="benchmark the numpy reference path")
     b.add_argument("--limit", type=int, default=0, help="use only the first N frames (0 = all)")
     b.set_defaults(func=_bench_cmd)
@@ -95,25 +97,26 @@ def _bench_cmd(args: argparse.Namespace) -> int:
     import numpy as np
 
     from pdnav_core.acf import load_detector
+    from pdnav_core.bench.acf import time_detectors
 
     _single_thread()
     frames = bench_frames(args.input, args.limit)
-    detector = load_detector(args.acf_model, fast=not args.exact)
+    specs = [args.acf_model, *args.compare]
+    detectors = [load_detector(spec, fast=not args.exact) for spec in specs]
     warm = min(BENCH_WARMUP, max(len(frames) - 1, 0))
-    wall, cpu, boxes = [], [], 0
-    for i, rgb in enumerate(frames):
-        t0, c0 = time.perf_counter(), time.process_time()
-        boxes += detector.detect(rgb).shape[0]
-        if i >= warm:
-            wall.append(time.perf_counter() - t0)
-            cpu.append(time.process_time() - c0)
-    ms = 1000 * float(np.median(wall))
+    timings = time_detectors(detectors, frames, warm)
     h, w = frames[0].shape[:2]
-    print(f"ACF detect ({'exact numpy' if args.exact else 'fast numba'} path), {len(wall)} frames of {w}x{h} "
-          f"after {warm} warm-up, one thread: median {ms:.2f} ms, mean {1000 * np.mean(wall):.2f} ms, "
-          f"min {1000 * np.min(wall):.2f} ms; median CPU time {1000 * np.median(cpu):.2f} ms; {boxes} boxes")
-    print(json.dumps({"model": str(args.acf_model), "ms_per_frame": round(ms, 3), "fps": round(1000 / ms, 2),
-                      "frames": len(wall),
-                      "cpu_ms_per_frame": round(1000 * float(np.median(cpu)), 3),
-                      "path": "exact" if args.exact else "fast", "size": [w, h]}))
+    base = timings[0]
+    print(f"ACF detect ({'exact numpy' if args.exact else 'fast numba'} path), {len(base.wall)} frames of {w}x{h} "
+          f"after {warm} warm-up, one thread, detectors alternating on every frame:")
+    for spec, t in zip(specs, timings):
+        print(f"  {spec}: median {t.ms:.2f} ms ({1000 / t.ms:.1f} FPS), mean {1000 * np.mean(t.wall):.2f} ms, "
+              f"min {1000 * np.min(t.wall):.2f} ms; median CPU time {t.cpu_ms:.2f} ms; {t.boxes} boxes; "
+              f"x{t.ms / base.ms:.3f} the time of {args.acf_model}")
+    print(json.dumps({"model": str(args.acf_model), "ms_per_frame": round(base.ms, 3), "fps": round(1000 / base.ms, 2),
+                      "frames": len(base.wall), "cpu_ms_per_frame": round(base.cpu_ms, 3),
+                      "path": "exact" if args.exact else "fast", "size": [w, h],
+                      "compare": [{"model": str(spec), "ms_per_frame": round(t.ms, 3), "fps": round(1000 / t.ms, 2),
+                                   "cpu_ms_per_frame": round(t.cpu_ms, 3), "ratio": round(t.ms / base.ms, 3)}
+                                  for spec, t in zip(specs[1:], timings[1:])]}))
     return 0

@@ -7,7 +7,8 @@ import argparse
 import json
 
 from pdnav.cli.acf import add_bench_input
-from pdnav.cli.options import add_acf_model
+from pdnav.cli.options import ACF_MODEL_HELP, add_acf_model, add_verifier_options, load_verifier_of
+from pdnav_core.eval.suites import SUITES
 
 
 def register(groups: dict[str, argparse._SubParsersAction]) -> None:
@@ -19,11 +20,20 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
             "Evaluate detections with the Caltech/Dollar protocol: greedy matching at IoU >= 0.5, ground truth "
             "outside the height range (or MOT conf == 0) is ignore, log-average miss rate over FPPI 1e-2..1e0. "
             "GT is a MOT gt.txt, a MOT sequence folder, or an INRIA folder (images/ + annotations/); for a "
-            "folder, DET frame k is the k-th image by name, as `pdnav detect` writes it."
+            "folder, DET frame k is the k-th image by name, as `pdnav detect` writes it. With --suite, runs the "
+            "detector (--acf-model, verifier options) on a whole evaluation set built from $PDNAV_SHARED and prints "
+            "each sequence's LAMR in its setting: small-people = TUD-Stadtmitte and TUD-Campus scaled by 0.5 plus "
+            "ETH-Bahnhof-first11, reasonable; tud = the full-size TUD sequences, near."
         ),
     )
-    p.add_argument("--gt", required=True, help="MOT gt.txt, MOT sequence folder, or INRIA annotation folder")
-    p.add_argument("--det", required=True, help="MOT det file: frame,-1,x,y,w,h,score,...")
+    p.add_argument("--gt", default=None, help="MOT gt.txt, MOT sequence folder, or INRIA annotation folder")
+    p.add_argument("--det", default=None, help="MOT det file: frame,-1,x,y,w,h,score,...")
+    p.add_argument("--suite", choices=sorted(SUITES), default=None,
+                   help="detect and evaluate a whole evaluation set instead of --gt/--det")
+    p.add_argument("--set-dir", default=None,
+                   help="with --suite: where the set's sequences are built (kept for reuse); None = a temporary folder")
+    add_acf_model(p, "with --suite: the detector: " + ACF_MODEL_HELP)
+    add_verifier_options(p, "with --suite: score the ACF proposals without the CNN verifier")
     p.add_argument("--setting", choices=["near", "reasonable", "both"], default="both",
                    help="near: gt height >= 100 px; reasonable: >= 50 px")
     p.add_argument("--plot", default=None, help="write a miss-rate/FPPI plot to this PNG")
@@ -34,6 +44,16 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
                    help="also report the bound for any rescoring of these boxes: every box matching a counted "
                         "person at IoU >= 0.5 ranked first")
     p.set_defaults(func=_run)
+
+    s = groups["eval"].add_parser(
+        "build-set",
+        help="write an evaluation set (e.g. the half-size TUD sequences) as MOT sequences",
+        description="Build an evaluation set of `pdnav eval detect --suite` from $PDNAV_SHARED as MOTChallenge "
+                    "sequences (PNG frames, scaled gt, seqinfo.ini) under OUT, for pdnav detect / track / eval.",
+    )
+    s.add_argument("suite", metavar="SUITE", choices=sorted(SUITES), help="evaluation set: " + ", ".join(sorted(SUITES)))
+    s.add_argument("--out", required=True, help="output folder (one sequence folder per entry)")
+    s.set_defaults(func=_build_set)
 
     b = groups["bench"].add_parser(
         "acf-small-people",
@@ -48,6 +68,14 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from pdnav_core.errors import ConfigError
+
+    if args.suite is not None:
+        if args.gt or args.det or args.ar is not None or args.perfect_rerank:
+            raise ConfigError("--suite runs the detector itself: --gt, --det, --ar and --perfect-rerank do not apply")
+        return _run_suite(args)
+    if not (args.gt and args.det):
+        raise ConfigError("pdnav eval detect needs --gt and --det, or --suite")
     from pdnav_core.eval import (evaluate, frames_from_tables, load_ground_truth, perfect_rerank, plot_curves,
                                  read_mot_detections)
     from pdnav_core.eval.detection import standardize_aspect
@@ -69,6 +97,44 @@ def _run(args: argparse.Namespace) -> int:
     if bounds:
         summary["perfect_rerank"] = [b.summary() for b in bounds]
     print(json.dumps(summary))
+    return 0
+
+
+def _run_suite(args: argparse.Namespace) -> int:
+    import tempfile
+    from pathlib import Path
+
+    from pdnav_core.acf import load_detector
+    from pdnav_core.eval.suites import build_suite, evaluate_sequence
+    from pdnav_core.paths import shared_root
+
+    detector = load_detector(args.acf_model)
+    verifier = load_verifier_of(args)
+
+    def detect(rgb):
+        boxes = detector.detect(rgb)
+        return verifier.verify(rgb, boxes) if verifier is not None else boxes
+
+    with tempfile.TemporaryDirectory(prefix="pdnav-suite-") as tmp:
+        entries = build_suite(args.suite, Path(args.set_dir or tmp), shared_root())
+        rows = [(entry, evaluate_sequence(folder, entry.setting, detect)) for entry, folder in entries]
+    print(f"{'sequence':<22} {'setting':<11} {'LAMR':>7} {'R@0.1':>7} {'R@1':>7} {'gt':>6} {'frames':>6}")
+    for entry, c in rows:
+        print(f"{entry.name:<22} {c.setting:<11} {100 * c.lamr:6.2f}% {100 * c.recall_at[0.1]:6.2f}% "
+              f"{100 * c.recall_at[1.0]:6.2f}% {c.n_gt:6d} {c.n_frames:6d}")
+    print(json.dumps({"suite": args.suite, "acf_model": str(args.acf_model), "verifier": verifier is not None,
+                      "results": [{"sequence": e.name, "scale": e.scale, **c.summary()} for e, c in rows]}))
+    return 0
+
+
+def _build_set(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from pdnav_core.eval.suites import build_suite
+    from pdnav_core.paths import shared_root
+
+    for entry, folder in build_suite(args.suite, Path(args.out), shared_root()):
+        print(f"{folder} ({entry.source} x{entry.scale:g}, {entry.setting})")
     return 0
 
 

@@ -67,6 +67,10 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
     p.add_argument("--ldcf", default=None, metavar="W,N",
                    help="LDCF: learn N decorrelating WxW filters per channel from the positives (paper: 5,4; "
                         "needs --shrink 2); None = plain ACF")
+    p.add_argument("--model-ds", default="100,41", metavar="H,W",
+                   help="object size in the window (toolbox modelDs); the default detector's small model: 50,20.5")
+    p.add_argument("--model-ds-pad", default="128,64", metavar="H,W",
+                   help="scanned window (toolbox modelDsPad); the default detector's small model: 64,32")
     p.add_argument("--pos-dir", default=shared_default(*POS_DIR),
                    help="INRIA 96x160 crops (the default is under $PDNAV_SHARED)")
     p.add_argument("--neg-dir", default=shared_default(*NEG_DIR),
@@ -105,11 +109,16 @@ def train_config(args: argparse.Namespace) -> TrainConfig:
         neg_scales = tuple(float(v) for v in args.neg_scales.split(","))
         ldcf = None if args.ldcf is None else tuple(int(v) for v in args.ldcf.split(","))
         tree = TreeParams(max_depth=args.max_depth)
+        model_ds = tuple(float(v) for v in args.model_ds.split(","))
+        model_ds_pad = tuple(int(v) for v in args.model_ds_pad.split(","))
     except ValueError:
-        raise ConfigError(f"--n-weak / --neg-scales / --ldcf must be comma-separated numbers and --max-depth in "
-                          f"1..16, got {args.n_weak!r} / {args.neg_scales!r} / {args.ldcf!r} / {args.max_depth}") from None
+        raise ConfigError(f"--n-weak / --neg-scales / --ldcf / --model-ds / --model-ds-pad must be comma-separated "
+                          f"numbers and --max-depth in 1..16, got {args.n_weak!r} / {args.neg_scales!r} / "
+                          f"{args.ldcf!r} / {args.model_ds!r} / {args.model_ds_pad!r} / {args.max_depth}") from None
     if ldcf is not None and len(ldcf) != 2:
         raise ConfigError(f"--ldcf must be W,N (filter width and count), got {args.ldcf!r}")
+    if len(model_ds) != 2 or len(model_ds_pad) != 2:
+        raise ConfigError(f"--model-ds and --model-ds-pad must be H,W, got {args.model_ds!r}, {args.model_ds_pad!r}")
     extra = {} if args.pos_dy is None else {"pos_dy": args.pos_dy}
     return TrainConfig(**extra, pos_dir=args.pos_dir, neg_dir=args.neg_dir, seed=args.seed, n_weak=n_weak,
                        n_neg=args.n_neg, n_acc_neg=args.n_acc_neg, n_per_neg=args.n_per_neg,
@@ -117,7 +126,8 @@ def train_config(args: argparse.Namespace) -> TrainConfig:
                        pos_m_trn=args.pos_m_trn, part_negatives=args.part_negatives,
                        big_negatives=args.big_negatives, neg_flip=args.neg_flip, neg_scales=neg_scales,
                        shrink=args.shrink, soft_bin=args.soft_bin, color_smooth=args.color_smooth,
-                       discrete=not args.real_boost, ldcf=ldcf, tree=tree)
+                       discrete=not args.real_boost, ldcf=ldcf, tree=tree, model_ds=model_ds,
+                       model_ds_pad=model_ds_pad)
 
 
 def _run(args: argparse.Namespace) -> int:

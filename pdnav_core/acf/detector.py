@@ -14,11 +14,17 @@ from pdnav_core.acf.image import as_rgb_image
 from pdnav_core.acf.ldcf import ldcf_planes
 from pdnav_core.acf.model import AcfModel, load_model, load_toolbox_model
 from pdnav_core.acf.nms import bb_nms
+from pdnav_core.acf.options import DetectorOptions
 from pdnav_core.acf.pyramid import Pyramid, chns_pyramid_luv
 from pdnav_core.errors import DataNotFoundError, InputError
 from pdnav_core.paths import MODELS_DIR
 
-DEFAULT_MODEL = MODELS_DIR / "acf_default.npz"
+DEFAULT_MODEL = MODELS_DIR / "acf_default.npz"  # the 100-px model (the default detector's large model)
+SMALL_MODEL = MODELS_DIR / "acf_small.npz"  # the 50-px model of the default detector
+#: Shipped single models by name (``"default"`` as a single model means the large one).
+SHIPPED = {"large": DEFAULT_MODEL, "small": SMALL_MODEL}
+#: Detector names :func:`load_detector` knows besides model files.
+DETECTOR_NAMES = ("default", "large", "upsampled", "small")
 TRAIN_COMMAND = "pdnav train acf"
 
 
@@ -66,23 +72,12 @@ class AcfDetector:
         if rgb.shape[0] == 0 or rgb.shape[1] == 0:
             return np.zeros((0, 6))
         pyr = self.pyramid(rgb)
-        o = self.model.opts
-        shift_r = (o.model_ds_pad[0] - o.model_ds[0]) / 2 - o.pyramid.pad[0]
-        shift_c = (o.model_ds_pad[1] - o.model_ds[1]) / 2 - o.pyramid.pad[1]
-        out = []
-        for i, level in enumerate(pyr.data):
-            bb = self._cascade.scan(self.scanned(level))
-            if bb.shape[0] == 0:
-                continue
-            raw = np.empty((bb.shape[0], 6))
-            raw[:, 0] = i + 1
-            raw[:, 1] = (bb[:, 0] + shift_c) / pyr.scaleshw[i, 1]
-            raw[:, 2] = (bb[:, 1] + shift_r) / pyr.scaleshw[i, 0]
-            raw[:, 3] = o.model_ds[1] / pyr.scales[i]
-            raw[:, 4] = o.model_ds[0] / pyr.scales[i]
-            raw[:, 5] = bb[:, 4]
-            out.append(raw)
+        out = [self.level_boxes(pyr, i) for i in range(pyr.n_scales)]
         return np.concatenate(out) if out else np.zeros((0, 6))
+
+    def level_boxes(self, pyr: Pyramid, i: int) -> np.ndarray:
+        """The windows this model's cascade keeps on level ``i`` of ``pyr`` (see :func:`level_windows`)."""
+        return level_windows(self._cascade.scan(self.scanned(pyr.data[i])), self.model.opts, pyr, i)
 
     def detect(self, image: np.ndarray) -> np.ndarray:
         """``(n, 5)`` float64 ``[x, y, w, h, score]`` after NMS, sorted by decreasing score (toolbox coordinates).
@@ -93,29 +88,63 @@ class AcfDetector:
         return bb_nms(raw[:, 1:], self.model.opts.nms)
 
 
+def level_windows(bb: np.ndarray, opts: DetectorOptions, pyr: Pyramid, i: int,
+                  pad: tuple[int, int] | None = None) -> np.ndarray:
+    """Cascade output ``bb`` of pyramid level ``i`` (``Cascade.scan``) as image windows ``(m, 6)`` float64
+    ``[scale_index (1-based), x, y, w, h, score]`` of a model with options ``opts``; ``pad`` is the pyramid's
+    padding in pixels (default: the model's own)."""
+    pad = opts.pyramid.pad if pad is None else pad
+    shift_r = (opts.model_ds_pad[0] - opts.model_ds[0]) / 2 - pad[0]
+    shift_c = (opts.model_ds_pad[1] - opts.model_ds[1]) / 2 - pad[1]
+    raw = np.empty((bb.shape[0], 6))
+    raw[:, 0] = i + 1
+    raw[:, 1] = (bb[:, 0] + shift_c) / pyr.scaleshw[i, 1]
+    raw[:, 2] = (bb[:, 1] + shift_r) / pyr.scaleshw[i, 0]
+    raw[:, 3] = opts.model_ds[1] / pyr.scales[i]
+    raw[:, 4] = opts.model_ds[0] / pyr.scales[i]
+    raw[:, 5] = bb[:, 4]
+    return raw
+
+
 def detect(image: np.ndarray, model: AcfModel, fast: bool = True) -> np.ndarray:
     """One-shot ``acfDetect(image, model)``; prefer an :class:`AcfDetector` for many images."""
     return AcfDetector(model, fast=fast).detect(image)
 
 
 def load_model_any(spec: str | Path = "default") -> AcfModel:
-    """``"default"`` (the shipped model), a native ``.npz`` or a toolbox ``.mat`` path -> AcfModel."""
-    if str(spec) == "default":
-        if not DEFAULT_MODEL.exists():
-            raise DataNotFoundError(
-                f"the default ACF model {DEFAULT_MODEL} does not exist yet: train it with `{TRAIN_COMMAND}` "
-                "or pass a model path (.npz or toolbox .mat)"
-            )
-        return load_model(DEFAULT_MODEL)
+    """One model: ``"default"`` or ``"large"`` (the shipped 100-px model, the large model of the default
+    detector), ``"small"`` (the default detector's 50-px model), a native ``.npz`` or a toolbox ``.mat`` path."""
+    name = "large" if str(spec) == "default" else str(spec)
+    if name in SHIPPED:
+        path = SHIPPED[name]
+        if not path.exists():
+            raise DataNotFoundError(f"the shipped ACF model {path} does not exist yet: train it with "
+                                    f"`{TRAIN_COMMAND}` (see the README) or pass a model path (.npz or toolbox .mat)")
+        return load_model(path)
     path = Path(spec)
     suffix = path.suffix.lower()
     if suffix == ".npz":
         return load_model(path)
     if suffix == ".mat":
         return load_toolbox_model(path)
-    raise InputError(f"unknown ACF model {spec!r}: expected 'default', a .npz (pdnav) or a .mat (toolbox) file")
+    raise InputError(f"unknown ACF model {spec!r}: expected one of {', '.join(DETECTOR_NAMES)}, a .npz (pdnav) or a "
+                     f".mat (toolbox) file, or LARGE.npz+SMALL.npz (a pair)")
 
 
-def load_detector(spec: str | Path = "default", fast: bool = True) -> AcfDetector:
-    """An :class:`AcfDetector` for ``"default"``, ``path.npz`` (native) or ``path.mat`` (toolbox)."""
+def load_detector(spec: str | Path = "default", fast: bool = True):
+    """The detector of a model spec: ``"default"`` and ``"large"`` (the 100-px model alone, finds people from
+    100 px), ``"upsampled"`` (the 100-px model with one
+    upsampled octave, from 50 px at ~4x the time), ``"small"`` (the 50-px model alone, every scale),
+    ``LARGE+SMALL`` (a pair of model files), or one ``.npz`` / ``.mat`` file. Returns an :class:`AcfDetector`
+    or an ``AcfPairDetector``; both have ``detect(rgb)``."""
+    from pdnav_core.acf.pair import AcfPairDetector
+
+    text = str(spec)
+    if text == "upsampled":
+        from pdnav_core.eval.small_people import with_n_oct_up
+
+        return AcfDetector(with_n_oct_up(load_model_any("large"), 1), fast=fast)
+    if "+" in text and not Path(text).exists():  # a pair, unless a file is named so (AcfCaltech+Detector.mat)
+        large, small = text.split("+", 1)
+        return AcfPairDetector(load_model_any(large), load_model_any(small), fast=fast)
     return AcfDetector(load_model_any(spec), fast=fast)

@@ -29,6 +29,11 @@ Channel and tree options beyond the INRIA defaults (those of the toolbox's Calte
 :func:`pdnav_core.acf.ldcf.decorrelation_filters`). The pyramid pad follows acfTrain's rule
 ``ceil((modelDsPad - modelDs)/shrink/2)*shrink`` ([16 12] for shrink 4, [14 12] for shrink 2); the lambdas stay
 the INRIA model's (acfTrain would fit them with chnsScaling when left empty).
+
+Window geometry: ``model_ds`` / ``model_ds_pad`` default to the INRIA model's 100 x 41 in 128 x 64; the small
+model of the default detector (:mod:`pdnav_core.acf.pair`) is the toolbox Caltech geometry 50 x 20.5 in 64 x 32,
+trained on the same window regions resampled to 96 x 64 (``windows.train_window_hw``), negatives cut at 50 px and
+mined by the small model itself over every scale.
 """
 
 from __future__ import annotations
@@ -80,6 +85,8 @@ class TrainConfig:
     discrete: bool = True  # discrete AdaBoost (toolbox default); False = real AdaBoost (Caltech models)
     ldcf: tuple[int, int] | None = None  # LDCF filters (width, count) learned at stage 0, e.g. (5, 4); None = ACF
     tree: TreeParams = field(default_factory=TreeParams)  # tree options (max_depth 2; Caltech models: 5)
+    model_ds: tuple[float, float] = W.MODEL_DS  # object size (h, w) in the window; small model: (50, 20.5)
+    model_ds_pad: tuple[int, int] = (128, 64)  # scanned window (h, w); small model: (64, 32)
 
     def __post_init__(self) -> None:
         if not self.n_weak or any(n < 1 for n in self.n_weak):
@@ -93,6 +100,14 @@ class TrainConfig:
         if self.shrink not in TRAIN_SHRINKS or self.soft_bin not in (0, 1) or self.color_smooth < 0:
             raise ConfigError(f"shrink must be one of {TRAIN_SHRINKS}, soft_bin 0 or 1 and color_smooth >= 0, got "
                               f"{self.shrink}, {self.soft_bin}, {self.color_smooth}")
+        if abs(self.model_ds[0] / self.model_ds_pad[0] - W.MODEL_DS[0] / 128) > 1e-9 or \
+                abs(self.model_ds[1] / self.model_ds_pad[1] - W.MODEL_DS[1] / 64) > 1e-9:
+            raise ConfigError(f"model_ds {self.model_ds} must sit in model_ds_pad {self.model_ds_pad} as 100 x 41 "
+                              "sits in 128 x 64 (the training windows are the INRIA model's, resampled)")
+        try:
+            W.train_window_hw(self.model_ds_pad)
+        except Exception as exc:
+            raise ConfigError(str(exc)) from None
         if self.ldcf is not None:
             width, count = self.ldcf
             if width < 1 or width % 2 == 0 or count < 1:
@@ -103,14 +118,20 @@ class TrainConfig:
 
     def detector_options(self) -> DetectorOptions:
         """The detection options the trained model is saved with (toolbox option completion, spec §14.1)."""
-        base = DetectorOptions()
         pad = tuple(int(math.ceil((p - d) / self.shrink / 2) * self.shrink)
-                    for p, d in zip(base.model_ds_pad, base.model_ds))
+                    for p, d in zip(self.model_ds_pad, self.model_ds))
         chns = ChnsOptions(shrink=self.shrink, bin_size=self.shrink, soft_bin=self.soft_bin,
                            color_smooth=float(self.color_smooth))
-        pyramid = PyramidOptions(chns=chns, pad=pad, n_oct_up=self.n_oct_up)
+        pyramid = PyramidOptions(chns=chns, pad=pad, n_oct_up=self.n_oct_up,
+                                 min_ds=tuple(float(v) for v in self.model_ds))
         return DetectorOptions(pyramid=pyramid, casc_thr=self.casc_thr, casc_cal=self.casc_cal,
-                               n_filters=self.ldcf[1] if self.ldcf else 0)
+                               n_filters=self.ldcf[1] if self.ldcf else 0, model_ds=tuple(float(v) for v in self.model_ds),
+                               model_ds_pad=tuple(self.model_ds_pad))
+
+    @property
+    def window_hw(self) -> tuple[int, int]:
+        """Training window size (rows, cols): 192 x 128 for the INRIA geometry, 96 x 64 for the small model."""
+        return W.train_window_hw(self.model_ds_pad)
 
 
 class TrainLog:
@@ -174,17 +195,22 @@ def _subset(rng: np.random.Generator, n: int, k: int) -> np.ndarray:
     return np.sort(rng.choice(n, size=k, replace=False))
 
 
-def _grid_windows(img: np.ndarray, n_per: int) -> np.ndarray:
-    boxes = W.negative_grid_boxes(img.shape[0], img.shape[1], n_per)
-    return np.stack([W.crop_window(img, b) for b in W.window_boxes(boxes)]) if len(boxes) else None
+def _crop_windows(img: np.ndarray, boxes: np.ndarray, cfg: TrainConfig) -> np.ndarray:
+    """Object boxes (modelDs-shaped) of ``img`` as training windows of ``cfg.window_hw``."""
+    hw = cfg.window_hw
+    return np.stack([W.crop_window(img, b, hw) for b in W.window_boxes(boxes, cfg.model_ds, hw)])
 
 
-def _mined_windows(img: np.ndarray, detector, n_per: int) -> np.ndarray | None:
+def _grid_windows(img: np.ndarray, cfg: TrainConfig) -> np.ndarray | None:
+    boxes = W.negative_grid_boxes(img.shape[0], img.shape[1], cfg.n_per_neg, cfg.model_ds)
+    return _crop_windows(img, boxes, cfg) if len(boxes) else None
+
+
+def _mined_windows(img: np.ndarray, detector, cfg: TrainConfig) -> np.ndarray | None:
     bbs = detector.detect(img)
     if bbs.shape[0] == 0:
         return None
-    top = bbs[np.argsort(-bbs[:, 4], kind="stable")[:n_per], :4]
-    return np.stack([W.crop_window(img, b) for b in W.window_boxes(top)])
+    return _crop_windows(img, bbs[np.argsort(-bbs[:, 4], kind="stable")[:cfg.n_per_neg], :4], cfg)
 
 
 NegSource = tuple[Path, float, bool]  # (image file, resize factor, mirrored)
@@ -218,7 +244,7 @@ def sample_negatives(neg_files: list[NegSource], rng: np.random.Generator, cfg: 
     with _progress(len(order), desc) as bar:
         for i in order:
             img = load_negative(neg_files[i])
-            wins = _grid_windows(img, cfg.n_per_neg) if detector is None else _mined_windows(img, detector, cfg.n_per_neg)
+            wins = _grid_windows(img, cfg) if detector is None else _mined_windows(img, detector, cfg)
             bar.update(1)
             if wins is not None:
                 chunks.append(wins)
@@ -226,7 +252,7 @@ def sample_negatives(neg_files: list[NegSource], rng: np.random.Generator, cfg: 
             if n >= cfg.n_neg:
                 break
     if n == 0:
-        return np.zeros((0, *W.MODEL_DS_BIG, 3), dtype=np.uint8)
+        return np.zeros((0, *cfg.window_hw, 3), dtype=np.uint8)
     allw = np.concatenate(chunks)
     return allw[_subset(rng, allw.shape[0], cfg.n_neg)]
 
@@ -277,11 +303,12 @@ def train_acf(cfg: TrainConfig, log: TrainLog | None = None):
     neg_files = negative_sources(neg_files, cfg)
     log(f"config: {asdict(cfg)}")
     t = time.perf_counter()
-    pos = W.inria_positive_windows(pos_dir, cfg.n_pos, cfg.pos_dy, W.jitter_shifts(cfg.pos_n_trn, cfg.pos_m_trn))
+    hw = cfg.window_hw
+    pos = W.inria_positive_windows(pos_dir, cfg.n_pos, cfg.pos_dy, W.jitter_shifts(cfg.pos_n_trn, cfg.pos_m_trn), hw)
     opts, filters = cfg.detector_options(), None
     if cfg.ldcf is not None:
-        filters = learn_filters(pos if cfg.pos_n_trn == 1 else W.inria_positive_windows(pos_dir, cfg.n_pos, cfg.pos_dy),
-                                cfg)
+        filters = learn_filters(pos if cfg.pos_n_trn == 1 else
+                                W.inria_positive_windows(pos_dir, cfg.n_pos, cfg.pos_dy, out_hw=hw), cfg)
         log(f"LDCF: {filters.shape[3]} filters of {filters.shape[0]}x{filters.shape[1]} per channel learned from "
             f"the positives' local covariance")
 
@@ -295,10 +322,10 @@ def train_acf(cfg: TrainConfig, log: TrainLog | None = None):
     x0 = np.zeros((0, x1.shape[1]), dtype=np.float32)
     x_fixed = np.zeros((0, x1.shape[1]), dtype=np.float32)  # negatives cut from the positive crops
     if cfg.part_negatives:
-        x_fixed = features(W.inria_part_windows(pos_dir, cfg.n_pos, cfg.pos_dy))
+        x_fixed = features(W.inria_part_windows(pos_dir, cfg.n_pos, cfg.pos_dy, out_hw=hw))
         log(f"part-of-person negatives: {x_fixed.shape[0]} windows (kept in every stage)")
     if cfg.big_negatives:
-        x_big = features(W.inria_big_windows(pos_dir, cfg.n_pos, cfg.pos_dy))
+        x_big = features(W.inria_big_windows(pos_dir, cfg.n_pos, cfg.pos_dy, out_hw=hw))
         x_fixed = np.concatenate([x_fixed, x_big])
         log(f"too-big negatives: {x_big.shape[0]} windows (kept in every stage)")
     detector = None

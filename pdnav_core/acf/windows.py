@@ -29,6 +29,9 @@ every crop's mirror is in the set); the height stays 96. The crop rows then beco
 crop, each a window whose object box is 0.7 x the person (IoU 0.49, i.e. a false positive under the
 Caltech rule). They target the detector's high-scoring boxes on the lower or upper body of a person.
 
+**The small (50-px) model** (``modelDs`` 50 x 20.5, ``modelDsPad`` 64 x 32, the toolbox's Caltech geometry)
+uses the same window regions resampled to 96 x 64 (:func:`train_window_hw`): the person is then 50 px tall.
+
 **Too-big negatives** (optional, not in the toolbox): per crop, the window of a box 1.45 x the person about
 its centre (IoU 0.48). They target boxes far too tall for the person inside (the top false positives on
 TUD-Campus are such boxes, 1.4 x the person). The scored 128 x 64 region then needs 9 replicated rows above
@@ -68,6 +71,17 @@ def model_ds_big(model_ds_pad: tuple[int, int] = (128, 64), shrink: int = 4) -> 
     """``modelDsBig = max(8*shrink, modelDsPad) + max(2, ceil(64/shrink))*shrink`` (rows, cols)."""
     extra = max(2, math.ceil(64 / shrink)) * shrink
     return tuple(int(max(8 * shrink, d) + extra) for d in model_ds_pad)  # type: ignore[return-value]
+
+
+def train_window_hw(model_ds_pad: tuple[int, int]) -> tuple[int, int]:
+    """The training window (rows, cols) of a model whose scanned window is ``model_ds_pad``: ``MODEL_DS_BIG``
+    scaled with it (192 x 128 for 128 x 64; 96 x 64 for the small model's 64 x 32), so the object sits at the
+    same relative place and every window region is the same as for the INRIA model."""
+    f = model_ds_pad[0] / 128
+    hw = (MODEL_DS_BIG[0] * f, MODEL_DS_BIG[1] * f)
+    if model_ds_pad[1] * 2 != model_ds_pad[0] or any(v != int(v) for v in hw):
+        raise InputError(f"model_ds_pad {model_ds_pad} must be 2:1 and a multiple of 128 x 64 / 8")
+    return int(hw[0]), int(hw[1])
 
 
 def resize_boxes(bbs: np.ndarray, hr: float, wr: float) -> np.ndarray:
@@ -154,10 +168,10 @@ def list_images(folder: Path) -> list[Path]:
 
 
 def inria_part_windows(folder: Path, limit: int | None = None, dy: float = INRIA_CROP_DY,
-                       frac: float = 0.7) -> np.ndarray:
+                       frac: float = 0.7, out_hw: tuple[int, int] = MODEL_DS_BIG) -> np.ndarray:
     """Part-of-person negatives: per crop, a squarified box ``frac`` of the person's height at the top
     (head and torso) and one at the bottom (legs). With frac 0.7 each has IoU 0.49 with the person box,
-    so a detection there is a false positive under the IoU >= 0.5 rule. N x 192 x 128 x 3 uint8."""
+    so a detection there is a false positive under the IoU >= 0.5 rule. N x out_hw x 3 uint8."""
     files = list_images(folder)
     if limit is not None:
         files = files[:limit]
@@ -167,18 +181,18 @@ def inria_part_windows(folder: Path, limit: int | None = None, dy: float = INRIA
     cx = person[0] + person[2] / 2
     parts = np.array([[cx - w / 2, person[1], w, h], [cx - w / 2, person[1] + person[3] - h, w, h]])
     boxes = window_boxes(parts)
-    out = np.empty((len(files) * 2, *MODEL_DS_BIG, 3), dtype=np.uint8)
+    out = np.empty((len(files) * 2, *out_hw, 3), dtype=np.uint8)
     for i, f in enumerate(files):
         img = read_image(f)
         for j, b in enumerate(boxes):
-            out[2 * i + j] = crop_window(img, b)
+            out[2 * i + j] = crop_window(img, b, out_hw)
     return out
 
 
 def inria_big_windows(folder: Path, limit: int | None = None, dy: float = INRIA_CROP_DY,
-                      scale: float = 1.45) -> np.ndarray:
+                      scale: float = 1.45, out_hw: tuple[int, int] = MODEL_DS_BIG) -> np.ndarray:
     """Too-big negatives: per crop, the window of a squarified box ``scale`` x the person about its centre
-    (IoU ``1 / scale**2`` = 0.48 at 1.45: a false positive under the IoU >= 0.5 rule). N x 192 x 128 x 3 uint8."""
+    (IoU ``1 / scale**2`` = 0.48 at 1.45: a false positive under the IoU >= 0.5 rule). N x out_hw x 3 uint8."""
     files = list_images(folder)
     if limit is not None:
         files = files[:limit]
@@ -186,9 +200,9 @@ def inria_big_windows(folder: Path, limit: int | None = None, dy: float = INRIA_
     cx, cy = person[0] + person[2] / 2, person[1] + person[3] / 2
     w, h = person[2] * scale, person[3] * scale
     box = window_boxes(np.array([[cx - w / 2, cy - h / 2, w, h]]))[0]
-    out = np.empty((len(files), *MODEL_DS_BIG, 3), dtype=np.uint8)
+    out = np.empty((len(files), *out_hw, 3), dtype=np.uint8)
     for i, f in enumerate(files):
-        out[i] = crop_window(read_image(f), box)
+        out[i] = crop_window(read_image(f), box, out_hw)
     return out
 
 
@@ -202,11 +216,12 @@ def jitter_shifts(n_trn: int = 1, m_trn: float = 0.0) -> np.ndarray:
 
 
 def inria_positive_windows(folder: Path, limit: int | None = None, dy: float = INRIA_CROP_DY,
-                           shifts: np.ndarray | None = None) -> np.ndarray:
-    """All INRIA 96x160 crops of ``folder`` as N x 192 x 128 x 3 uint8 training windows (no extra flips).
+                           shifts: np.ndarray | None = None, out_hw: tuple[int, int] = MODEL_DS_BIG) -> np.ndarray:
+    """All INRIA 96x160 crops of ``folder`` as N x out_hw x 3 uint8 training windows (no extra flips).
 
     ``dy`` is the person centre's vertical offset from the crop centre; ``shifts`` (k x 2, crop pixels,
-    default one zero shift) jitters every crop's box, giving k windows per crop, crop-major.
+    default one zero shift) jitters every crop's box, giving k windows per crop, crop-major. A smaller
+    ``out_hw`` (e.g. 96 x 64 for the 50-px model) resamples the same window region to it in one imResample.
     """
     files = list_images(folder)
     if limit is not None:
@@ -214,12 +229,12 @@ def inria_positive_windows(folder: Path, limit: int | None = None, dy: float = I
     shifts = np.zeros((1, 2)) if shifts is None else np.asarray(shifts, dtype=np.float64).reshape(-1, 2)
     box = window_boxes(inria_crop_box(dy=dy))[0]
     boxes = box[None, :] + np.column_stack([shifts, np.zeros((len(shifts), 2))])
-    out = np.empty((len(files) * len(boxes), *MODEL_DS_BIG, 3), dtype=np.uint8)
+    out = np.empty((len(files) * len(boxes), *out_hw, 3), dtype=np.uint8)
     for i, f in enumerate(files):
         img = read_image(f)
         if img.shape[:2] != (INRIA_CROP_WH[1], INRIA_CROP_WH[0]):
             raise InputError(f"{f}: expected a {INRIA_CROP_WH[0]}x{INRIA_CROP_WH[1]} INRIA crop, got "
                              f"{img.shape[1]}x{img.shape[0]}")
         for j, b in enumerate(boxes):
-            out[i * len(boxes) + j] = crop_window(img, b)
+            out[i * len(boxes) + j] = crop_window(img, b, out_hw)
     return out

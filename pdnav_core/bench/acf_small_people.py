@@ -6,12 +6,12 @@ ratio is not skewed by machine load. The variant comes from :func:`pdnav_core.ev
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
 
+from pdnav_core.bench.acf import time_detectors
 from pdnav_core.eval.small_people import with_n_oct_up
 
 
@@ -34,20 +34,5 @@ def compare_speed(model, frames: Sequence[np.ndarray], warmup: int = 3, fast: bo
 
     d0 = AcfDetector(with_n_oct_up(model, 0), fast=fast)
     d1 = AcfDetector(with_n_oct_up(model, 1), fast=fast)
-    t0: list[float] = []
-    t1: list[float] = []
-    for i, rgb in enumerate(frames):
-        a = time.perf_counter()
-        d0.detect(rgb)
-        b = time.perf_counter()
-        d1.detect(rgb)
-        c = time.perf_counter()
-        if i >= warmup:
-            t0.append(b - a)
-            t1.append(c - b)
-    if not t0:
-        from pdnav_core.errors import InputError
-
-        raise InputError(f"need more than {warmup} frames to time, got {len(frames)}")
-    return SpeedComparison(ms_normal=1000 * float(np.median(t0)), ms_small=1000 * float(np.median(t1)),
-                           frames=len(t0))
+    t0, t1 = time_detectors([d0, d1], frames, warmup)
+    return SpeedComparison(ms_normal=t0.ms, ms_small=t1.ms, frames=len(t0.wall))

@@ -1,0 +1,78 @@
+"""Evaluation sets built from ../shared (pdnav_core.eval.suites): the half-size TUD sequences and ETH-Bahnhof."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from pdnav_core.eval.suites import SUITES, build_suite, evaluate_sequence, scale_boxes, write_scaled_sequence
+from pdnav_core.eval.sources import load_ground_truth
+from pdnav_core.io.frames import read_image
+
+
+def test_scale_boxes_keeps_the_pixel_grid() -> None:
+    """Pixel k covers [k - 0.5, k + 0.5]: a box over pixels 1..4 covers pixels 1..2 at half size."""
+    np.testing.assert_allclose(scale_boxes(np.array([[1.0, 3.0, 4.0, 8.0]]), 0.5), [[0.75, 1.75, 2.0, 4.0]])
+    np.testing.assert_allclose(scale_boxes(np.array([[10.0, 20.0, 30.0, 40.0]]), 1.0), [[10, 20, 30, 40]])
+
+
+def _tiny_sequence(root: Path) -> Path:
+    """A 2-frame 64x48 MOT sequence: a bright 8x16 block at (17, 9) (1-based) with its gt box."""
+    seq = root / "tiny"
+    (seq / "img1").mkdir(parents=True)
+    (seq / "gt").mkdir()
+    img = np.zeros((48, 64, 3), np.uint8)
+    img[8:24, 16:24] = 200
+    for k in (1, 2):
+        cv2.imwrite(str(seq / "img1" / f"{k:06d}.jpg"), img)
+    (seq / "gt" / "gt.txt").write_text("1,1,17,9,8,16,1,-1,-1,-1\n2,1,17,9,8,16,1,-1,-1,-1\n")
+    (seq / "seqinfo.ini").write_text("[Sequence]\nname=tiny\nimDir=img1\nframeRate=25\nseqLength=2\n"
+                                     "imWidth=64\nimHeight=48\nimExt=.jpg\n")
+    return seq
+
+
+def test_write_scaled_sequence_halves_frames_and_boxes(tmp_path: Path) -> None:
+    out = write_scaled_sequence(_tiny_sequence(tmp_path), 0.5, tmp_path / "half")
+    img = read_image(out / "img1" / "000001.png")
+    assert img.shape == (24, 32, 3)
+    assert img[4:12, 8:12].min() > 150 and img[:3].max() < 30  # the block moved to rows 5..12, cols 9..12
+    gt = load_ground_truth(out)
+    np.testing.assert_allclose(gt.boxes[1][0], [[8.75, 4.75, 4.0, 8.0]])
+    assert gt.frame_ids == [1, 2]
+    assert "imWidth=32" in (out / "seqinfo.ini").read_text()
+
+
+def test_small_people_set_and_its_figures(shared: Path, tmp_path: Path) -> None:
+    """Half-size TUD-Stadtmitte's people are 61-123 px (TUD-Campus's 64-155); the 100-px model alone misses most
+    of Campus's, so the sequence scores far worse than at full size (36.8%)."""
+    from pdnav_core.acf import load_detector
+
+    entries = build_suite("small-people", tmp_path, shared)
+    assert [e.name for e, _ in entries] == [e.name for e in SUITES["small-people"]]
+    folders = dict((e.name, f) for e, f in entries)
+    gt = load_ground_truth(folders["TUD-Stadtmitte-half"])
+    heights = np.concatenate([b[:, 3] for b, _ in gt.boxes.values()])
+    assert 60 < heights.min() and heights.max() < 124
+    half = folders["TUD-Campus-half"]
+    assert read_image(half / "img1" / "000001.png").shape == (240, 320, 3)
+    large = load_detector("large")
+    curve = evaluate_sequence(half, "reasonable", large.detect)
+    assert curve.n_gt == 359 and curve.lamr > 0.5
+
+
+def test_eval_detect_suite_cli(shared: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from pdnav.cli.main import main
+
+    assert main(["eval", "detect", "--suite", "small-people", "--acf-model", "upsampled", "--no-verifier",
+                 "--set-dir", str(tmp_path)]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    eth = summary["results"][2]
+    assert eth["sequence"] == "ETH-Bahnhof-first11" and eth["setting"] == "reasonable" and eth["lamr"] < 0.1
+    assert main(["eval", "detect", "--suite", "tud", "--gt", str(tmp_path)]) == 2
+    assert "--suite runs the detector itself" in capsys.readouterr().err
+    assert main(["eval", "detect", "--gt", str(tmp_path)]) == 2
+    assert "needs --gt and --det, or --suite" in capsys.readouterr().err
