@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+from pdnav_core.bench.foxglove_client import FoxgloveClient
 from pdnav_core.bench.viewer_page import PagePoller
 from pdnav_core.errors import PdnavError
 from pdnav_core.paths import PACKAGE_DIR
@@ -53,6 +54,12 @@ class PipelineSpec:
     viewer_port: int = 8765
     viewer_page: bool = False
     """With ``viewer``: also load the page like one open browser tab does (``pdnav_core.bench.viewer_page``)."""
+    foxglove: bool = False
+    """Also run the live Foxglove server (``pdnav serve foxglove``) on 127.0.0.1:``foxglove_port``."""
+    foxglove_port: int = 8766
+    foxglove_client: bool = False
+    """With ``foxglove``: also subscribe to every channel like one open Foxglove app does
+    (``pdnav_core.bench.foxglove_client``)."""
 
 
 def _services(spec: PipelineSpec) -> list[tuple[str, str, list[str]]]:
@@ -69,6 +76,9 @@ def _services(spec: PipelineSpec) -> list[tuple[str, str, list[str]]]:
                                        "--goal=" + ",".join(map(str, spec.goal))]))
     if spec.viewer:
         out.append(("viewer", "viewer", ["--port", str(spec.viewer_port), "--map", str(spec.map_yaml)]))
+    if spec.foxglove:
+        out.append(("foxglove", "foxglove", ["--port", str(spec.foxglove_port), "--map", str(spec.map_yaml),
+                                             "--calibration", str(spec.calibration)]))
     return out
 
 
@@ -97,7 +107,7 @@ def run_pipeline(spec: PipelineSpec, log: Any = print,
     with Launcher(spec.out_dir / "logs", site=spec.site) as launcher:
         probe = Probe(launcher.endpoint, spec.site, spec.video, spec.video_fps, str(spec.calibration),
                       str(spec.map_yaml), spec.start[:2])
-        page = None
+        page = client = None
         try:
             names = []
             for service, name, args in _services(spec):
@@ -108,6 +118,9 @@ def run_pipeline(spec: PipelineSpec, log: Any = print,
             if spec.viewer:
                 log(f"viewer: http://127.0.0.1:{spec.viewer_port}/")
                 page = PagePoller(f"http://127.0.0.1:{spec.viewer_port}/") if spec.viewer_page else None
+            if spec.foxglove:
+                log(f"foxglove: ws://127.0.0.1:{spec.foxglove_port}")
+                client = FoxgloveClient(f"ws://127.0.0.1:{spec.foxglove_port}") if spec.foxglove_client else None
             t0 = time.time()
             ingest = launcher.start("ingest", ingest_args(spec), "ingest", env=spec.extra_env)
             while ingest.poll() is None:
@@ -128,9 +141,13 @@ def run_pipeline(spec: PipelineSpec, log: Any = print,
             summary = probe.summary(since=t0 + spec.warmup if spec.duration else 0.0)
             if page is not None:
                 summary["viewer_page"] = {"rounds": page.rounds, "frames": page.frames, "failures": page.failures}
+            if client is not None:
+                summary["foxglove_client"] = {"messages": dict(client.counts), "failures": client.failures}
         finally:
             if page is not None:
                 page.close()
+            if client is not None:
+                client.close()
             probe.close()
     summary["video"] = str(spec.video) if spec.video else None
     summary["video_frames"] = probe.written

@@ -149,3 +149,22 @@ def test_people_who_leave_are_deleted_from_the_scene():
     ((topic, update),) = [o for o in bridge.on_sample(KEYS.tracks, empty, T + 1) if o[0] == "/pdnav/people"]
     decoded = schema_decoder("foxglove.SceneUpdate", "protobuf", bytes(type(update).get_schema().data))(update.encode())
     assert sorted(d.id for d in decoded.deletions) == ["person/11", "person/3"] and not decoded.entities
+
+
+def test_layout_opens_every_topic_the_bridge_sends():
+    import json
+
+    from pdnav_core.paths import PACKAGE_DIR
+
+    layout = json.loads((PACKAGE_DIR.parent / "deploy" / "foxglove_layout.json").read_text())
+    panels = layout["configById"]
+
+    def leaves(node: Any) -> list[str]:
+        return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
+
+    assert sorted(leaves(layout["layout"])) == sorted(panels)
+    image = panels["Image!pdnav-cam0"]["imageMode"]
+    shown = {image["imageTopic"], *image["annotations"], *panels["3D!pdnav-scene"]["topics"],
+             panels["RawMessages!pdnav-stats"]["topicPath"]}
+    shown |= {p["value"].split("{")[0] for p in panels["Plot!pdnav-rates"]["paths"]}
+    assert shown == set(TOPICS) - {TF_TOPIC}  # the 3D panel reads /tf by itself

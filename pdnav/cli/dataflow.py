@@ -13,6 +13,9 @@ VTEST = "/usr/share/doc/opencv-doc/examples/data/vtest.avi"
 """The demo video: Debian's opencv-doc ships it (``make demo`` installs the package when missing)."""
 BENCH_SEQUENCE = ("datasets", "mot15", "TUD-Stadtmitte")
 """The benchmarks' input, under the shared data folder."""
+OBSERVED = {"none": "", "viewer": " + viewer and one open page",
+            "foxglove": " + Foxglove server and one client subscribed to every channel"}
+"""What each ``pdnav bench pipeline`` run adds to the pipeline, as its header says."""
 BENCH_INPUT_HELP = "MOT sequence or video (the default is mot15/TUD-Stadtmitte in the shared folder, $PDNAV_SHARED)"
 
 
@@ -63,7 +66,7 @@ def _run(args: argparse.Namespace) -> int:
         proposal_workers=args.proposal_workers, pace=args.pace, max_frames=args.max_frames,
         video=None if args.no_video else out / "annotated.mp4", video_fps=source_fps, start=args.start, goal=args.goal,
         calibration=Path(args.calibration), map_yaml=Path(args.map),
-        viewer=args.viewer, viewer_port=args.viewer_port,
+        viewer=args.viewer, viewer_port=args.viewer_port, foxglove=args.foxglove, foxglove_port=args.foxglove_port,
     )
     summary = run_pipeline(spec)
     (out / "timing.json").write_text(json.dumps(summary, indent=2))
@@ -83,19 +86,22 @@ def _bench(args: argparse.Namespace) -> int:
 
     source = _existing(args.input)
     results = {}
-    runs = [(k, viewer) for k in args.proposal_workers for viewer in ((False, True) if args.viewer else (False,))]
-    for k, viewer in runs:
-        name = f"K{k}_viewer" if viewer else f"K{k}"
+    observers = ["none"] + ["viewer"] * args.viewer + ["foxglove"] * args.foxglove
+    runs = [(k, observer) for k in args.proposal_workers for observer in observers]
+    for k, observer in runs:
+        name = f"K{k}" if observer == "none" else f"K{k}_{observer}"
+        viewer = observer == "viewer"
         with tempfile.TemporaryDirectory(prefix="pdnav-bench-") as tmp:
             spec = PipelineSpec(
                 input=source, out_dir=Path(tmp), calibration=DEMO_DIR / "tud_stadtmitte_calibration.yaml",
                 map_yaml=DEMO_DIR / "tud_stadtmitte_map.yaml", start=(2.0, 1.0, 0.0), goal=(18.0, 12.0),
                 acf_model=args.acf_model, verifier_model=args.verifier_model, proposal_workers=k,
                 pace="max", loop=True, max_in_flight=args.max_in_flight or k + 1,
-                duration=args.duration, warmup=args.warmup, site=f"bench{k}" + ("v" if viewer else ""),
-                viewer=viewer, viewer_port=free_port(), viewer_page=True,
+                duration=args.duration, warmup=args.warmup, site=f"bench{k}" + ("" if observer == "none" else observer),
+                viewer=viewer, viewer_port=free_port(), viewer_page=True, foxglove=observer == "foxglove",
+                foxglove_port=free_port(), foxglove_client=True,
             )
-            print(f"== K={k} proposal worker(s){' + viewer and one open page' if viewer else ''}, "
+            print(f"== K={k} proposal worker(s){OBSERVED[observer]}, "
                   f"{args.duration:.0f} s after {args.warmup:.0f} s warm-up, "
                   f"at most {spec.max_in_flight} frames in flight")
             started = time.time()
@@ -105,16 +111,19 @@ def _bench(args: argparse.Namespace) -> int:
         lat = summary["latency_capture_to_tracks"]
         results[name] = {"fps": round(summary.get("fps", 0.0), 2), "p50_ms": round(lat.get("p50_ms", 0.0), 1),
                           "p99_ms": round(lat.get("p99_ms", 0.0), 1), "frames": summary["frames_tracked"]}
+        if "foxglove_client" in summary:
+            results[name]["foxglove_messages"] = sum(summary["foxglove_client"]["messages"].values())
         if viewer:  # the viewer's own CPU time (its stats counter cpu_ms) over the run's wall time
             cpu_ms = summary["services"].get("viewer/viewer", {}).get("counters", {}).get("cpu_ms", 0)
             results[name]["viewer_cpu_pct"] = round(100 * cpu_ms / 1e3 / wall, 1)
     line = {"bench": "pipeline", "input": Path(source).name, "duration_s": args.duration, **results}
     if "K1" in results and "K2" in results and results["K1"]["fps"]:
         line["fps_ratio_K2_over_K1"] = round(results["K2"]["fps"] / results["K1"]["fps"], 3)
-    for k in args.proposal_workers if args.viewer else ():
-        if results[f"K{k}"]["fps"]:
-            ratio = results[f"K{k}_viewer"]["fps"] / results[f"K{k}"]["fps"]
-            line[f"fps_ratio_viewer_over_none_K{k}"] = round(ratio, 3)
+    for k in args.proposal_workers:
+        for observer in observers[1:]:
+            if results[f"K{k}"]["fps"]:
+                ratio = results[f"K{k}_{observer}"]["fps"] / results[f"K{k}"]["fps"]
+                line[f"fps_ratio_{observer}_over_none_K{k}"] = round(ratio, 3)
     print(json.dumps(line))
     return 0
 
@@ -184,6 +193,9 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
     p.add_argument("--viewer", action=argparse.BooleanOptionalAction, default=True,
                    help="also start the live web page, pdnav serve viewer")
     p.add_argument("--viewer-port", type=int, default=8765, help="the viewer's port on 127.0.0.1")
+    p.add_argument("--foxglove", action=argparse.BooleanOptionalAction, default=False,
+                   help="also start the live Foxglove server, pdnav serve foxglove")
+    p.add_argument("--foxglove-port", type=int, default=8766, help="the Foxglove server's port on 127.0.0.1")
     p.set_defaults(func=_run)
 
     b = groups["bench"].add_parser("pipeline", help="full pipeline over Zenoh: FPS and capture->tracks latency",
@@ -193,6 +205,9 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
     add_input(b, BENCH_INPUT_HELP, default=shared_default(*BENCH_SEQUENCE))
     b.add_argument("--viewer", action="store_true",
                    help="run each K without and with the viewer (plus one page polling it) and report the FPS ratio")
+    b.add_argument("--foxglove", action="store_true",
+                   help="run each K without and with the Foxglove server (plus one client subscribed to every "
+                        "channel) and report the FPS ratio; the client needs the websockets library")
     b.add_argument("--proposal-workers", type=_k_values, default="1,2", metavar="K,...",
                    help="comma-separated K values to compare")
     b.add_argument("--duration", type=float, default=20.0, help="measured seconds per K")
