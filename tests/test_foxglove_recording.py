@@ -4,6 +4,7 @@ the same topics and content as the live server, each message at its receive time
 
 from __future__ import annotations
 
+import json
 import threading
 from pathlib import Path
 from typing import Any
@@ -13,14 +14,16 @@ import pytest
 from mcap.reader import make_reader
 from scipy.spatial.transform import Rotation
 
-from foxglove_samples import CALIBRATION, MAP, T, TOPICS, check_decoded, messages
+from foxglove_samples import CALIBRATION, MAP, T, TOPICS, TRACKS, check_decoded, messages
 from pdnav.cli.main import main
 from pdnav_core.foxglove.bridge import TF_TOPIC, FoxgloveBridge, scene_files
 from pdnav_core.foxglove.decode import schema_decoder
 from pdnav_core.foxglove.sink import FoxgloveRecordingWriter
 from pdnav_core.geometry.calibration import load_calibrations
+from pdnav_core.geometry.floor import foot_pixels
+from pdnav_core.paths import PACKAGE_DIR
 from pdnav_core.recording import RecordingWriter
-from pdnav_core.schema import Keys, LimitError, SchemaError, Tracks
+from pdnav_core.schema import Detections, Keys, LimitError, SchemaError, Tracks
 from services.common import free_port, open_router
 
 KEYS = Keys(site="fxrec")
@@ -152,10 +155,6 @@ def test_people_who_leave_are_deleted_from_the_scene():
 
 
 def test_layout_opens_every_topic_the_bridge_sends():
-    import json
-
-    from pdnav_core.paths import PACKAGE_DIR
-
     layout = json.loads((PACKAGE_DIR.parent / "deploy" / "foxglove_layout.json").read_text())
     panels = layout["configById"]
 
@@ -168,3 +167,21 @@ def test_layout_opens_every_topic_the_bridge_sends():
              panels["RawMessages!pdnav-stats"]["topicPath"]}
     shown |= {p["value"].split("{")[0] for p in panels["Plot!pdnav-rates"]["paths"]}
     assert shown == set(TOPICS) - {TF_TOPIC}  # the 3D panel reads /tf by itself
+
+
+def test_a_box_at_a_tracks_feet_is_labelled_with_its_id():
+    cal = load_calibrations(CALIBRATION)["cam0"]
+    feet = foot_pixels(cal, [t.id for t in TRACKS], np.array([[t.x, t.y] for t in TRACKS]))
+    assert 3 in feet
+    u, v = feet[3]
+    w, h = 30.0, 80.0
+    boxes = np.array([[u + 1 - w / 2, v + 1 - h, w, h, 40.0], [5.0, 5.0, 20.0, 50.0, 9.0]])  # 1-based box corners
+    bridge = FoxgloveBridge(KEYS)
+    sample = dict(messages(KEYS))
+    bridge.on_sample(KEYS.cam("cam0", "info"), sample[KEYS.cam("cam0", "info")], T)
+    bridge.on_sample(KEYS.tracks, sample[KEYS.tracks], T)
+    det = Detections("cam0", 5, T, 640, 480, boxes).encode()
+    ((_topic, ann),) = [o for o in bridge.on_sample(KEYS.cam("cam0", "detections"), det, T) if "annotations" in o[0]]
+    decoded = schema_decoder("foxglove.ImageAnnotations", "protobuf", bytes(type(ann).get_schema().data))(ann.encode())
+    assert [t.text for t in decoded.texts] == ["#3 40.0", "9.0"]
+    assert (decoded.circles[0].position.x, decoded.circles[0].position.y) == pytest.approx((u + 0.5, v + 0.5))
