@@ -120,11 +120,11 @@ def _track(args: argparse.Namespace) -> int:
     seq = _sequence(args.input)
     fps = args.fps if args.fps is not None else (seq.frame_rate if seq is not None else None) or 25.0
     coast = MOT_COAST if args.coast is None else args.coast
-    rows = []
     if args.image_plane:
         from pdnav_core.tracking.image import ImageTracker
         from pdnav_core.tracking.presets import mot_image_params
 
+        rows = []
         tracker = ImageTracker(mot_image_params(args.association, args.min_score))
         for frame, boxes in _detections(args):
             tracker.update(frame / fps, boxes)
@@ -134,8 +134,8 @@ def _track(args: argparse.Namespace) -> int:
                      if t.misses <= (coast if t.confirmed else 0)]
     else:
         from pdnav_core.geometry import load_calibrations
+        from pdnav_core.tracking.mot_world import track_world_sequence
         from pdnav_core.tracking.presets import mot_world_params
-        from pdnav_core.tracking.world import WorldTracker
 
         if not args.calibration:
             raise ConfigError("floor tracking needs --calibration FILE (or use --image-plane)")
@@ -144,17 +144,11 @@ def _track(args: argparse.Namespace) -> int:
         if cam not in cals:
             raise ConfigError(f"--camera must name one of {sorted(cals)}")
         params = mot_world_params(args.association, args.min_score, args.measurement)
-        tracker = WorldTracker(cals, params)
-        floor = []
-        for frame, boxes in _detections(args):
-            tracker.add_detections(cam, frame / fps, boxes)
-            people = [t for t in tracker.tracks_at(frame / fps, confirmed_only=True) if t.misses <= coast]
-            rows += [(frame, t.id, *t.last_box[:4], 1.0) for t in people]
-            floor += [(t.x, t.y) for t in people]
-        if tracker.rejections:
-            log.info("rejections: %s", dict(tracker.rejections))
-        write_mot_results(args.out, np.array(rows).reshape(-1, 7), np.array(floor).reshape(-1, 2))
-        print(f"wrote {len(rows)} people of {len({r[1] for r in rows})} tracks (box and floor x, y) to {args.out}")
+        res = track_world_sequence(_detections(args), cals, cam, params, fps, coast)
+        if res.rejections:
+            log.info("rejections: %s", dict(res.rejections))
+        write_mot_results(args.out, res.rows, res.floor)
+        print(f"wrote {len(res.rows)} people of {len(set(res.rows[:, 1]))} tracks (box and floor x, y) to {args.out}")
         return 0
     write_mot_results(args.out, np.array(rows).reshape(-1, 7))
     print(f"wrote {len(rows)} boxes of {len({r[1] for r in rows})} tracks to {args.out}")
