@@ -16,12 +16,12 @@ from pdnav_core.bench.results import RESULTS_DIR
 _NOT_SETTINGS = ("func", "command", "target", "verbose", "results")
 
 
-def _add_results_option(parser: argparse.ArgumentParser) -> None:
+def add_results_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--results", type=Path, default=RESULTS_DIR, metavar="DIR",
                         help="write figures, command and machine facts to DIR/<bench>.json")
 
 
-def _save(name: str, figures: Mapping[str, Any], args: argparse.Namespace) -> None:
+def save_results(name: str, figures: Mapping[str, Any], args: argparse.Namespace) -> None:
     """Write the run's results file with the settings the command ran with."""
     from pdnav_core.bench.results import write_results
 
@@ -60,7 +60,7 @@ def _bench_verifier(args: argparse.Namespace) -> int:
                "area_resize_crop_ms_per_frame": {str(n): round(c[1], 3) for n, c in crops.items()},
                "backbone": cfg.backbone, "num_blocks": cfg.num_blocks, "backend": v.backend,
                "compiled": not args.no_compile}
-    _save("verifier", figures, args)
+    save_results("verifier", figures, args)
     print(json.dumps(figures))
     return 0
 
@@ -78,7 +78,7 @@ def _bench_tracker(args: argparse.Namespace) -> int:
                 print(f"{meas:11s} {assoc:7s} {n:3d} walkers ({r['tracks']:.0f} confirmed tracks): "
                       f"median {r['median_ms']:.3f} ms, p90 {r['p90_ms']:.3f} ms per update")
                 result[f"{assoc}_{n}" + ("" if meas == "foot" else f"_{meas}")] = round(r["median_ms"], 4)
-    _save("tracker", result, args)
+    save_results("tracker", result, args)
     print(json.dumps(result))
     return 0
 
@@ -95,7 +95,7 @@ def _bench_planner(args: argparse.Namespace) -> int:
           f"ratio {s['ratio_to_no_people']}")
     print(f"  cost grid median {s['costmap_median_ms']} ms; first plan to a new goal median "
           f"{s['first_plan_median_ms']} ms; A* expansions median {s['expanded_median']:.0f}")
-    _save("planner", s, args)
+    save_results("planner", s, args)
     print(json.dumps(s))
     return 0
 
@@ -120,7 +120,7 @@ def _bench_social(args: argparse.Namespace) -> int:
               f"left passes {f['left_pass_rate']} of {f['head_on_encounters']}")
     if args.plot:
         print(f"plot: {plot(result, args.plot)}")
-    _save("social", s, args)
+    save_results("social", s, args)
     print(json.dumps(s))
     return 0
 
@@ -141,7 +141,7 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
     b.add_argument("--no-compile", action="store_true", help="eager PyTorch instead of the frozen TorchScript graph")
     b.add_argument("--backend", choices=("auto", "int8", "torch"), default="auto",
                    help="auto: int8 ONNX when exported, else torch")
-    _add_results_option(b)
+    add_results_option(b)
     b.set_defaults(func=_bench_verifier)
 
     b = groups["bench"].add_parser(
@@ -154,7 +154,7 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
                    help="data association timed: nn, nnjpda or both in turn")
     b.add_argument("--measurement", choices=("foot", "foot_height", "both"), default="both",
                    help="floor measurement timed (keys <assoc>_<n> for foot, <assoc>_<n>_foot_height)")
-    _add_results_option(b)
+    add_results_option(b)
     b.set_defaults(func=_bench_tracker)
 
     b = groups["bench"].add_parser(
@@ -166,7 +166,7 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
     b.add_argument("--replans", type=int, default=10, help="replans per episode")
     b.add_argument("--people", type=int, default=10, help="people on the map")
     b.add_argument("--seed", type=int, default=1, help="random seed")
-    _add_results_option(b)
+    add_results_option(b)
     b.set_defaults(func=_bench_planner)
 
     b = groups["bench"].add_parser(
@@ -187,5 +187,5 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
     b.add_argument("--latency", type=float, default=0.2, metavar="S", help="age of the tracks the planner gets")
     b.add_argument("--plot", type=Path, default=None, metavar="PNG",
                    help="write a top-down image of the first four episodes (pdnav planner) to PNG")
-    _add_results_option(b)
+    add_results_option(b)
     b.set_defaults(func=_bench_social)

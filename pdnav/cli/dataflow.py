@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 
+from pdnav.cli.bench import add_results_option, save_results
 from pdnav.cli.config_args import comma_numbers
 from pdnav.cli.options import add_acf_model, add_input, add_verifier_model, shared_default
 
@@ -125,6 +126,8 @@ def _bench(args: argparse.Namespace) -> int:
                 ratio = results[f"K{k}_{observer}"]["fps"] / results[f"K{k}"]["fps"]
                 line[f"fps_ratio_{observer}_over_none_K{k}"] = round(ratio, 3)
     print(json.dumps(line))
+    save_results("pipeline", line, argparse.Namespace(**{**vars(args), "proposal_workers": ",".join(
+        map(str, args.proposal_workers))}))
     return 0
 
 
@@ -216,6 +219,7 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
                    help="frames in flight: ingest publishes frame s once tracks of s-N arrived; 0 = K+1")
     add_acf_model(b)
     add_verifier_model(b)
+    add_results_option(b)
     b.set_defaults(func=_bench)
 
     s = groups["bench"].add_parser("soak", help="whole pipeline for minutes at full rate: memory growth, errors, flow",

@@ -76,9 +76,12 @@ def _commit() -> str:
 
 def command_line(name: str, options: Mapping[str, Any]) -> str:
     """``pdnav bench <name>`` with every option: ``{"repeats": 30, "no_compile": False}`` -> ``--repeats 30``
-    (a true flag is written bare, a false one or None left out)."""
+    (a true flag is written bare, a false one or None left out; ``input`` is the positional INPUT)."""
     words = ["pdnav", "bench", name]
     for key, value in options.items():
+        if key == "input":
+            words.insert(3, str(value))
+            continue
         flag = "--" + key.replace("_", "-")
         if value is True:
             words.append(flag)
