@@ -4,10 +4,13 @@ what it carries matches what was published on Zenoh (boxes = detections, people 
 
 from __future__ import annotations
 
+import socket
+
 import pytest
 
 from foxglove_samples import MAP, TOPICS, check_decoded, messages
 from helpers import wait_until
+from pdnav.cli.main import main
 from pdnav_core.bench.foxglove_client import FoxgloveClient
 from pdnav.launch import Launcher
 from services.common import free_port
@@ -41,3 +44,12 @@ def test_every_channel_decodes_with_its_advertised_schema_and_matches_the_wire(t
             client.close()
 
     check_decoded(decoded, launcher.keys)
+
+
+def test_a_busy_port_is_a_clear_error(capsys):
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        assert main(["serve", "foxglove", "--port", str(port), "--nice", "0", "--zenoh-mode", "peer"]) == 2
+    assert f"cannot serve on 127.0.0.1:{port}" in capsys.readouterr().err
