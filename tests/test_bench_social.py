@@ -22,22 +22,25 @@ def _scene(size, start, goal, peds, routes, non_yielding, walls=()) -> Scene:
                  np.array(non_yielding, dtype=bool), max_time_s=20.0)
 
 
+def _narrow(non_yielding: bool) -> Scene:
+    """A 1 m corridor: the robot's centre keeps 0.25-0.75 m and a person's 0.3-0.7 m from a wall, less than the
+    0.55 m of contact apart, and backing out (0.3 m/s) is slower than the walker (1.2 m/s): no way to pass."""
+    return _scene((10.0, 1.0), (1.0, 0.5, 0.0), (9.0, 0.5), [[6.0, 0.5, -1.2, 0.0]], [[(0.3, 0.5)]],
+                  [non_yielding])
+
+
 def test_known_collision_non_yielding_person_in_a_narrow_corridor():
-    """A 1.6 m corridor is too narrow to pass a person: the planner finds no path, the robot stops and a
-    non-yielding walker walks into it."""
-    sc = _scene((10.0, 1.6), (1.0, 0.8, 0.0), (9.0, 0.8), [[6.0, 0.8, -1.2, 0.0]], [[(0.3, 0.8)]], [True])
-    e = run_episode(sc, "pdnav_perfect", 0)
+    e = run_episode(_narrow(True), "pdnav_perfect", 0)
     assert e.collisions == 1
     assert e.min_distance < 0
     assert e.intrusion_0_5m > 0
+    assert aggregate([e])["collisions"] == 1
 
 
 def test_yielding_person_reacts_to_the_robot():
     """The same person, yielding, is pushed back by the robot's social force: the clearance is larger."""
-    sc = _scene((10.0, 1.6), (1.0, 0.8, 0.0), (9.0, 0.8), [[6.0, 0.8, -1.2, 0.0]], [[(0.3, 0.8)]], [True])
-    hard = run_episode(sc, "pdnav_perfect", 0)
-    sc.non_yielding = np.array([False])
-    soft = run_episode(sc, "pdnav_perfect", 0)
+    hard = run_episode(_narrow(True), "pdnav_perfect", 0)
+    soft = run_episode(_narrow(False), "pdnav_perfect", 0)
     assert soft.min_distance > hard.min_distance
 
 
@@ -170,3 +173,18 @@ def test_walkers_leave_the_scene_at_their_destination():
         history.append(crowd.positions())
     assert history[-1][0, 0] > 1000 and p.observe(history) == []
     assert len(p.observe(history[:5])) == 1
+
+
+def test_collisions_with_a_standing_robot_are_counted_apart():
+    """A person walking into a robot that stands is a collision, counted once, and also as 'standing'."""
+    from pdnav_core.bench.social import _figures
+
+    t = np.arange(0, 6, 0.1)
+    person = np.stack([3 - t, np.zeros_like(t), -np.ones_like(t), np.zeros_like(t)], axis=1)[:, None, :]
+    standing = np.zeros((len(t), 3))
+    driving = np.stack([-3 + t, np.zeros_like(t), np.zeros_like(t)], axis=1)
+    e = _figures("hall", "pdnav", standing, person, False, 5.9, [], 0.1, 0.55)
+    assert (e.collisions, e.collisions_standing) == (1, 1)
+    e = _figures("hall", "pdnav", driving, person, False, 5.9, [], 0.1, 0.55)
+    assert (e.collisions, e.collisions_standing) == (1, 0)
+    assert aggregate([e, e])["collisions_standing"] == 0

@@ -36,6 +36,7 @@ from pdnav_core.errors import ConfigError
 from pdnav_core.planning.grid import OccupancyGrid
 from pdnav_core.planning.planner import HumanAwarePlanner, PlannerParams
 from pdnav_core.planning.replan import ReplanPolicy
+from pdnav_core.planning.safety import SafetyLayer
 from pdnav_core.planning.sim import RobotParams, pure_pursuit
 from pdnav_core.planning.social import Person, SocialParams
 
@@ -44,7 +45,11 @@ PLANNERS = ("pdnav", "pdnav_perfect", "no_social")
 RESOLUTION = 0.1  #: map cell size of the benchmark's scenes [m]
 PERSON_RADIUS = 0.3  #: pedestrian body radius (the planner's ``SocialParams.body_radius``) [m]
 WAYPOINT_REACHED_M = 0.8  #: a pedestrian switches to its next waypoint within this distance
-EXIT_M = 0.6  #: a walker this close to its last waypoint leaves the scene (parked far away, no longer tracked)
+EXIT_M = 1.0
+"""A walker this close to its last waypoint leaves the scene (parked far away, no longer tracked). Waypoints at
+the border are 0.3 m from the wall, whose repulsion stops walkers 0.6-1.2 m short of them (measured in corridor
+scenes): with 0.6 m two thirds of the corridor's walkers stayed, standing on the robot's goal."""
+STANDING_MPS = 0.05  #: a robot slower than this at a first contact was standing: the person walked into it
 PARKED = 1e4  #: coordinate where pedestrians who left the scene are parked [m]
 
 
@@ -328,6 +333,7 @@ class Episode:
     robot: np.ndarray  #: (T, 3)
     people: np.ndarray  #: (T, n, 4)
     wall_hit: bool = False  #: the robot's centre entered a wall cell (the episode stops there, failed)
+    collisions_standing: int = 0  #: of the collisions, those whose first contact found the robot standing
     time_ratio: float = math.nan  #: time to goal over the episode without people (successes only)
     path_ratio: float = math.nan
 
@@ -388,6 +394,8 @@ def run_episode(scene: Scene, planner: str, seed: int, noise: TrackerNoise | Non
     history: list[np.ndarray] = []
     poses, plan_ms, reached, t = [], [], False, 0.0
     body = pl.params.robot_radius + PERSON_RADIUS
+    safety = SafetyLayer(grid, pl.params.robot_radius, rp.max_speed, rp.max_turn_rate)
+    age = 0.0 if noise.perfect else noise.latency_s
     wall_hit = False
     for step in range(int(sc.max_time_s / rp.dt) + 1):
         t = step * rp.dt
@@ -407,6 +415,7 @@ def run_episode(scene: Scene, planner: str, seed: int, noise: TrackerNoise | Non
             plan_ms.append(plan.plan_ms)
         cur = policy.plan
         v, w = pure_pursuit(pose, cur.waypoints, rp) if cur is not None and cur.ok else (0.0, 0.0)
+        v, w, _ = safety.command(pose, v, w, tracks, t, age)
         vel = np.array([v * math.cos(pose[2]), v * math.sin(pose[2])])
         new = pose + np.array([vel[0] * rp.dt, vel[1] * rp.dt, w * rp.dt])
         new[2] = math.atan2(math.sin(new[2]), math.cos(new[2]))
@@ -427,10 +436,14 @@ def _figures(scene: str, planner: str, robot: np.ndarray, people: np.ndarray, re
     if people.shape[1]:
         clear = np.linalg.norm(people[:, :, :2] - robot[:, None, :2], axis=2) - body  # (T, n)
         nearest = clear.min(axis=1)
-        collisions = int((clear < 0).any(axis=0).sum())
+        touched = (clear < 0).any(axis=0)
+        collisions = int(touched.sum())
+        first = np.argmax(clear[:, touched] < 0, axis=0)
+        speed = np.linalg.norm(np.gradient(robot[:, :2], dt, axis=0), axis=1) if len(robot) > 1 else np.zeros(1)
+        standing = int((speed[first] < STANDING_MPS).sum())
         min_d = float(nearest.min())
     else:
-        nearest, collisions, min_d = np.full(len(robot), np.inf), 0, math.inf
+        nearest, collisions, standing, min_d = np.full(len(robot), np.inf), 0, 0, math.inf
     dtheta = np.abs(np.angle(np.exp(1j * np.diff(robot[:, 2]))))
     irregular = float(dtheta.sum() / path) if path > 0 else math.nan
     jerk = float(np.sqrt(np.mean((np.linalg.norm(np.diff(robot[:, :2], 3, axis=0), axis=1) / dt**3) ** 2))) \
@@ -438,7 +451,7 @@ def _figures(scene: str, planner: str, robot: np.ndarray, people: np.ndarray, re
     head_on, left = head_on_passes(robot, people, dt)
     return Episode(scene, planner, reached, t, path, collisions, float((nearest < 0.5).mean()),
                    float((nearest < 1.2).mean()), min_d, irregular, jerk, head_on, left,
-                   len(plan_ms) / max(t, dt), plan_ms, robot, people)
+                   len(plan_ms) / max(t, dt), plan_ms, robot, people, collisions_standing=standing)
 
 
 def _ci_mean(values: Sequence[float]) -> dict[str, float | None]:
@@ -473,6 +486,7 @@ def aggregate(episodes: Sequence[Episode]) -> dict[str, Any]:
         "success_rate": round(ok / n, 4) if n else None, "success_ci95": wilson(ok, n),
         "collisions": sum(e.collisions for e in episodes),
         "collision_episodes": sum(e.collisions > 0 for e in episodes),
+        "collisions_standing": sum(e.collisions_standing for e in episodes),
         "wall_hits": sum(e.wall_hit for e in episodes),
         "left_pass_rate": round(left / head_on, 4) if head_on else None, "left_pass_ci95": wilson(left, head_on),
         "head_on_encounters": head_on,
