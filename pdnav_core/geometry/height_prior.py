@@ -35,13 +35,15 @@ Which cues hold is decided per box (``cue_mask``):
   nearer box's upper half is dropped.
 
 A box left without a range cue (both rows dropped), whose fit leaves the camera's front, or whose position
-std exceeds ``max_position_std`` is invalid.
+std exceeds ``max_position_std`` is invalid. The Gauss-Newton steps run box by box in numba (``_gauss_newton``,
+4x4 normal equations solved by Cholesky), the tracker's hot path.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from pdnav_core.geometry.camera import CameraModel
@@ -98,21 +100,6 @@ def cue_mask(boxes_xywh: np.ndarray, width: int, height: int, prior: HeightPrior
     return Cues(foot=foot, top=top, extra_u_var=extra)
 
 
-def _normalised(camera: CameraModel, world_from_cam: RigidTransform, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Normalised points (n, 2), their Jacobians (n, 2, 3) w.r.t. the world point and depths Z (n,)."""
-    m = world_from_cam.rotation.T
-    pc = (points - world_from_cam.translation) @ m.T
-    z = pc[:, 2]
-    zs = np.where(np.abs(z) > 1e-9, z, 1e-9)
-    a, b = pc[:, 0] / zs, pc[:, 1] / zs
-    dn_dpc = np.zeros((len(points), 2, 3))
-    dn_dpc[:, 0, 0] = 1 / zs
-    dn_dpc[:, 0, 2] = -a / zs
-    dn_dpc[:, 1, 1] = 1 / zs
-    dn_dpc[:, 1, 2] = -b / zs
-    return np.column_stack([a, b]), dn_dpc @ m, z
-
-
 def fuse_foot_and_height(
     camera: CameraModel,
     world_from_cam: RigidTransform,
@@ -149,21 +136,8 @@ def fuse_foot_and_height(
     use_hit = hit & cues.foot & ~cues.top & (s_hit * np.linalg.norm(dirs[:, :2], axis=1) <= noise.max_range)
     start = np.where(use_hit[:, None], c[:2] + s_hit[:, None] * dirs[:, :2], start)
     theta = np.column_stack([start, np.full(n, prior.mean), np.zeros(n)])
-    zero = np.zeros(n)
-    for _ in range(prior.iterations):
-        res, jac, front = _residuals(camera, world_from_cam, theta, nb, nt, prior.mean, zero)
-        wj = jac * wts[:, :, None]
-        info = wj.transpose(0, 2, 1) @ jac
-        grad = np.einsum("nki,nk->ni", wj, res)
-        try:
-            theta = theta + np.linalg.solve(info, grad[..., None])[..., 0]
-        except np.linalg.LinAlgError:  # a singular box (no range cue): solve the others, leave it
-            ok = np.linalg.det(info) > 0
-            step = np.zeros_like(theta)
-            step[ok] = np.linalg.solve(info[ok], grad[ok][..., None])[..., 0]
-            theta = theta + step
-    res, jac, front = _residuals(camera, world_from_cam, theta, nb, nt, prior.mean, zero)
-    info = (jac * wts[:, :, None]).transpose(0, 2, 1) @ jac
+    theta, info, front = _gauss_newton(theta, nb, nt[:, 1].copy(), wts, np.ascontiguousarray(world_from_cam.rotation.T),
+                                       np.asarray(c, dtype=np.float64), float(prior.mean), int(prior.iterations))
     ok = (np.linalg.det(info) > 0) & front & (cues.foot | cues.top) & np.all(np.isfinite(theta), axis=1)
     cov = np.full((n, 4, 4), np.nan)
     cov[ok] = np.linalg.inv(info[ok])
@@ -177,23 +151,98 @@ def fuse_foot_and_height(
                        height=np.where(valid, theta[:, 2], np.nan))
 
 
-def _residuals(camera: CameraModel, world_from_cam: RigidTransform, theta: np.ndarray, nb: np.ndarray, nt: np.ndarray,
-               h0: float, zero: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Residuals z - h(θ) (n, 5), Jacobians ∂h/∂θ (n, 5, 4) and whether both points lie in front of the camera."""
-    n = len(theta)
-    pts = np.empty((2 * n, 3))
-    pts[:n, :2] = pts[n:, :2] = theta[:, :2]
-    pts[:n, 2] = zero
-    pts[n:, 2] = theta[:, 2]
-    p, j, z = _normalised(camera, world_from_cam, pts)
-    pf, ph, jf, jh, zf, zh = p[:n], p[n:], j[:n], j[n:], z[:n], z[n:]
-    d = theta[:, 3]
-    res = np.column_stack([nb[:, 0] - pf[:, 0], nb[:, 1] - pf[:, 1] - d, nt[:, 1] - ph[:, 1] - d, h0 - theta[:, 2], -d])
-    jac = np.zeros((n, 5, 4))
-    jac[:, 0, :2] = jf[:, 0, :2]
-    jac[:, 1, :2] = jf[:, 1, :2]
-    jac[:, 2, :3] = jh[:, 1, :]
-    jac[:, 1:3, 3] = 1.0
-    jac[:, 3, 2] = 1.0
-    jac[:, 4, 3] = 1.0
-    return res, jac, (zf > 1e-6) & (zh > 1e-6)
+@numba.njit(cache=True)
+def _linearise(th: np.ndarray, nb: np.ndarray, nt: float, h0: float, m: np.ndarray, c: np.ndarray, jac: np.ndarray,
+               res: np.ndarray) -> bool:
+    """Fill the residuals z - h(θ) (5,) and Jacobian ∂h/∂θ (5, 4) of one box; whether foot and head lie in front."""
+    jac[:] = 0.0
+    in_front = True
+    for k in range(2):  # k = 0: foot F = (x, y, 0), k = 1: head T = (x, y, H)
+        p0, p1, p2 = th[0] - c[0], th[1] - c[1], (th[2] if k else 0.0) - c[2]
+        x = m[0, 0] * p0 + m[0, 1] * p1 + m[0, 2] * p2
+        y = m[1, 0] * p0 + m[1, 1] * p1 + m[1, 2] * p2
+        z = m[2, 0] * p0 + m[2, 1] * p1 + m[2, 2] * p2
+        in_front = in_front and z > 1e-6
+        z = z if abs(z) > 1e-9 else 1e-9
+        a, b = x / z, y / z
+        if k == 0:
+            res[0] = nb[0] - a
+            res[1] = nb[1] - b - th[3]
+            for q in range(2):  # ∂a/∂P, ∂b/∂P of the world point
+                jac[0, q] = (m[0, q] - a * m[2, q]) / z
+                jac[1, q] = (m[1, q] - b * m[2, q]) / z
+        else:
+            res[2] = nt - b - th[3]
+            for q in range(3):
+                jac[2, q] = (m[1, q] - b * m[2, q]) / z
+    res[3] = h0 - th[2]
+    res[4] = -th[3]
+    jac[1, 3] = jac[2, 3] = 1.0
+    jac[3, 2] = 1.0
+    jac[4, 3] = 1.0
+    return in_front
+
+
+@numba.njit(cache=True)
+def _normal_equations(jac: np.ndarray, res: np.ndarray, w: np.ndarray, a: np.ndarray, g: np.ndarray) -> None:
+    """a = J^T W J (4, 4) and g = J^T W r (4,) for diagonal weights ``w`` (5,)."""
+    for p in range(4):
+        g[p] = 0.0
+        for q in range(4):
+            a[p, q] = 0.0
+        for k in range(5):
+            wk = w[k] * jac[k, p]
+            g[p] += wk * res[k]
+            for q in range(4):
+                a[p, q] += wk * jac[k, q]
+
+
+@numba.njit(cache=True)
+def _cholesky_step(a: np.ndarray, g: np.ndarray, th: np.ndarray) -> None:
+    """th += a^-1 g for a symmetric positive definite a (4, 4), by Cholesky; left alone when a is singular."""
+    ll = np.zeros((4, 4))
+    for i in range(4):
+        for j in range(i + 1):
+            v = a[i, j]
+            for k in range(j):
+                v -= ll[i, k] * ll[j, k]
+            if i == j:
+                if v <= 1e-12 * abs(a[i, i]) or v <= 0.0:
+                    return
+                ll[i, i] = np.sqrt(v)
+            else:
+                ll[i, j] = v / ll[j, j]
+    y = np.zeros(4)
+    for i in range(4):
+        v = g[i]
+        for k in range(i):
+            v -= ll[i, k] * y[k]
+        y[i] = v / ll[i, i]
+    for i in range(3, -1, -1):
+        v = y[i]
+        for k in range(i + 1, 4):
+            v -= ll[k, i] * y[k]
+        y[i] = v / ll[i, i]
+    for i in range(4):
+        th[i] += y[i]
+
+
+@numba.njit(cache=True)
+def _gauss_newton(theta: np.ndarray, nb: np.ndarray, nt: np.ndarray, wts: np.ndarray, m: np.ndarray, c: np.ndarray,
+                  h0: float, iterations: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``iterations`` Gauss-Newton steps per box from ``theta`` (n, 4); the information J^T R^-1 J (n, 4, 4) and the
+    in-front test at the result. A box whose information is singular (no range cue) keeps its start."""
+    n = theta.shape[0]
+    out = theta.copy()
+    info = np.zeros((n, 4, 4))
+    front = np.zeros(n, dtype=np.bool_)
+    jac = np.zeros((5, 4))
+    res = np.zeros(5)
+    g = np.zeros(4)
+    for i in range(n):
+        for it in range(iterations + 1):
+            front[i] = _linearise(out[i], nb[i], nt[i], h0, m, c, jac, res)
+            _normal_equations(jac, res, wts[i], info[i], g)
+            if it < iterations:
+                _cholesky_step(info[i], g, out[i])
+    return out, info, front

@@ -49,3 +49,21 @@ def new_cv_filter(position: np.ndarray, position_cov: np.ndarray, velocity_std: 
     if dim == 2:
         kf.inv = inv2
     return kf
+
+
+def predict_many(x: np.ndarray, p: np.ndarray, f: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """filterpy's predict for a stack of filters sharing ``F`` and ``Q``: states (T, n), covariances (T, n, n)."""
+    return x @ f.T, f @ p @ f.T + q
+
+
+def update_many(x: np.ndarray, p: np.ndarray, z: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """filterpy's update (``H = [I 0]``, Joseph form) for a stack of filters: states (T, n), covariances (T, n, n),
+    measurements (T, d), their noise (T, d, d). The world tracker's hot path: one batch instead of T updates."""
+    d = z.shape[1]
+    s = p[:, :d, :d] + r
+    k = p[:, :, :d] @ np.linalg.inv(s)
+    x = x + np.einsum("tij,tj->ti", k, z - x[:, :d])
+    i_kh = np.broadcast_to(np.eye(p.shape[1]), p.shape).copy()
+    i_kh[:, :, :d] -= k
+    p = i_kh @ p @ i_kh.transpose(0, 2, 1) + k @ r @ k.transpose(0, 2, 1)
+    return x, p

@@ -52,12 +52,22 @@ class TrackSet:
             if dt > 0:
                 groups.setdefault(dt, []).append(t)
         for dt, tracks in groups.items():
-            f = cv_transition(self.dim, dt)
-            q_unit = cv_process_noise(self.dim, dt, 1.0)
+            self.predict_filters(tracks, dt)
             for t in tracks:
-                t.kf.predict(F=f, Q=q_unit * self.accel_var(t))
                 t.stamp = stamp
         self.stamp = stamp if self.stamp is None else max(self.stamp, stamp)
+
+    def predict_filters(self, tracks: list[TrackState], dt: float) -> None:
+        """Advance the Kalman filters of ``tracks`` by ``dt`` seconds (filterpy, one track at a time)."""
+        f = cv_transition(self.dim, dt)
+        q_unit = cv_process_noise(self.dim, dt, 1.0)
+        for t in tracks:
+            t.kf.predict(F=f, Q=q_unit * self.accel_var(t))
+
+    def update_filters(self, tracks: list[TrackState], z: np.ndarray, r: np.ndarray) -> None:
+        """Update the Kalman filters of ``tracks`` with measurements ``z`` (T, dim), noise ``r`` (T, dim, dim)."""
+        for t, zj, rj in zip(tracks, z, r):
+            t.kf.update(zj, R=rj)
 
     def step(
         self,
@@ -90,9 +100,11 @@ class TrackSet:
                 pairs = nn_jpda(d2, logdet, self._gate, pr.detection_probability, pr.clutter_density, d)
         matched_t = np.zeros(len(self.tracks), dtype=bool)
         matched_d = np.zeros(n_det, dtype=bool)
+        if pairs:
+            rows, cols = map(list, zip(*pairs))
+            self.update_filters([self.tracks[i] for i in rows], z[cols], r[cols])
         for i, j in pairs:
             t = self.tracks[i]
-            t.kf.update(z[j], R=r[j])
             t.last_box = boxes[j]
             t.camera_id = camera_id
             self.on_update(t, boxes[j])

@@ -33,7 +33,7 @@ from pdnav_core.geometry.height_prior import fuse_foot_and_height
 from pdnav_core.geometry.transforms import RigidTransform, planar_pose
 from pdnav_core.errors import PdnavError
 from pdnav_core.tracking.clock import CameraClock
-from pdnav_core.tracking.kalman import max_eig2
+from pdnav_core.tracking.kalman import cv_process_noise, cv_transition, max_eig2, predict_many, update_many
 from pdnav_core.tracking.params import WorldTrackerParams
 from pdnav_core.tracking.track import TrackEstimate, TrackState
 from pdnav_core.tracking.trackset import TrackSet
@@ -70,6 +70,19 @@ class _FloorTrackSet(TrackSet):
 
     def too_uncertain(self, track: TrackState) -> bool:
         return max_eig2(track.kf.P) > self.wp.max_position_std**2
+
+    def predict_filters(self, tracks: list[TrackState], dt: float) -> None:
+        """All tracks share one motion noise: one batched predict."""
+        q = cv_process_noise(2, dt, self.wp.accel_std**2)
+        x, p = predict_many(np.stack([t.kf.x for t in tracks]), np.stack([t.kf.P for t in tracks]), cv_transition(2, dt), q)
+        for t, xt, pt in zip(tracks, x, p):
+            t.kf.x, t.kf.P = xt, pt
+
+    def update_filters(self, tracks: list[TrackState], z: np.ndarray, r: np.ndarray) -> None:
+        """One batched update of the associated tracks."""
+        x, p = update_many(np.stack([t.kf.x for t in tracks]), np.stack([t.kf.P for t in tracks]), z, r)
+        for t, xt, pt in zip(tracks, x, p):
+            t.kf.x, t.kf.P = xt, pt
 
 
 class WorldTracker:
