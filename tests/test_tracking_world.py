@@ -170,3 +170,74 @@ def test_onboard_camera_on_a_moving_robot():
     assert len({i for v in scorer.ids.values() for i in v}) == 3
     pos, vel = scorer.rmse()
     assert pos < 0.25 and vel <= 0.15, (pos, vel)
+
+
+def test_batched_kalman_steps_match_filterpy():
+    """The world tracker's batched predict/update equal filterpy's KalmanFilter.predict/update track by track."""
+    from pdnav_core.tracking.kalman import cv_process_noise, cv_transition, new_cv_filter, predict_many, update_many
+
+    rng = np.random.default_rng(4)
+    f, q = cv_transition(2, 0.07), cv_process_noise(2, 0.07, 0.8)
+    filters, zs, rs = [], [], []
+    for _ in range(6):
+        a = rng.normal(size=(2, 2))
+        filters.append(new_cv_filter(rng.normal(size=2), a @ a.T + 0.1 * np.eye(2), 0.7))
+        b = rng.normal(size=(2, 2))
+        zs.append(rng.normal(size=2))
+        rs.append(b @ b.T + 0.05 * np.eye(2))
+    x, p = np.stack([k.x for k in filters]), np.stack([k.P for k in filters])
+    x, p = predict_many(x, p, f, q)
+    x, p = update_many(x, p, np.stack(zs), np.stack(rs))
+    for k, z, r, xk, pk in zip(filters, zs, rs, x, p):
+        k.predict(F=f, Q=q)
+        k.update(z, R=r)
+        np.testing.assert_allclose(xk, k.x, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(pk, k.P, rtol=1e-10, atol=1e-12)
+
+
+_CONSTANT_HEIGHT = pytest.mark.xfail(strict=True, reason=(
+    "a person's height error is the same in every frame of the track, but the filter takes each frame's foot+height "
+    "fit as independent: with the camera well below head height, where the box height carries range, the track is "
+    "overconfident"))
+
+
+@pytest.mark.parametrize("measurement,cam_height,dist", [
+    *[("foot", h, d) for h, d in ((0.6, 5.0), (0.6, 8.0), (1.2, 6.0), (3.0, 5.0), (3.0, 9.0))],
+    *[("foot_height", h, d) for h, d in ((1.2, 6.0), (3.0, 5.0), (3.0, 9.0))],
+    *[pytest.param("foot_height", 0.6, d, marks=_CONSTANT_HEIGHT) for d in (5.0, 12.0)]])
+def test_track_nees_within_chi_square_bounds(measurement, cam_height, dist):
+    """Consistency of the whole world tracker: walkers drawn from the filter's own motion model (white-noise
+    acceleration, start velocity from its prior), each with one height drawn from the height prior, foot and head
+    pixels with the FloorNoise the tracker assumes; the track's position NEES at the end of N runs averages inside
+    the 99% bounds of chi-square(2N) / N, for cameras below, near and above head height at several ranges. The gate
+    is opened wide (a 1% gate miss would start a second track, which is association, not estimation)."""
+    from scipy.stats import chi2
+
+    from pdnav_core.geometry import FloorNoise
+    from pdnav_core.geometry.height_prior import HeightPrior
+    from pdnav_core.tracking.kalman import cv_process_noise, cv_transition
+
+    noise = FloorNoise(pixel_sigma=1.5, width_frac=0.0, height_frac=0.0, max_range=40.0)
+    params = WorldTrackerParams(reorder_window_s=0.0, measurement=measurement, floor_noise=noise, accel_std=0.3,
+                                init_velocity_std=0.3, height_range=(0.5, 3.0), gate_probability=1 - 1e-6,
+                                height_prior=HeightPrior(border_px=-1.0, max_position_std=40.0))
+    cal = ceiling_camera((0.0, 0.0, cam_height), (0.0, dist, 0.85))
+    rng = np.random.default_rng(int(100 * cam_height + dist) + len(measurement))
+    runs, frames, dt = 80, 30, 1 / FPS
+    f, q = cv_transition(2, dt), cv_process_noise(2, dt, params.accel_std**2)
+    nees = []
+    for _ in range(runs):
+        tracker = WorldTracker({"cam": cal}, params)
+        state = np.array([0.0, dist, *rng.normal(0, params.init_velocity_std, 2)])
+        height = rng.normal(params.height_prior.mean, params.height_prior.std)
+        for k in range(frames):
+            if k:
+                state = f @ state + rng.multivariate_normal(np.zeros(4), q)
+            boxes, seen = render_boxes(cal, cal.pose, state[None, :2], np.array([height]), rng, noise.pixel_sigma)
+            assert seen.all()
+            tracker.add_detections("cam", k * dt, boxes)
+        (track,) = tracker.tracks_at((frames - 1) * dt)
+        e = np.array([track.x, track.y]) - state[:2]
+        nees.append(e @ np.linalg.solve(track.cov, e))
+    lo, hi = chi2.ppf([0.005, 0.995], 2 * runs) / runs
+    assert lo <= np.mean(nees) <= hi, (np.mean(nees), lo, hi)
