@@ -357,6 +357,18 @@ class ServiceRuntime:
         self._threads.append(thread)
         thread.start()
 
+    def count_cpu(self, period: float = 0.5) -> None:
+        """Count this process's CPU time (all threads) from now on as the ``cpu_ms`` counter, every ``period`` s
+        (what an observer such as the viewer costs the machine; ``pdnav bench pipeline`` reads it)."""
+        cpu = {"start": time.process_time(), "counted": 0}
+
+        def count() -> None:
+            total = int((time.process_time() - cpu["start"]) * 1e3)
+            self.stats.count("cpu_ms", total - cpu["counted"])
+            cpu["counted"] = total
+
+        self.every(period, count, "cpu")
+
     def publish_stats(self) -> ServiceStats:
         snap = self.stats.snapshot(self.service, self.instance)
         self._stats_pub.put(snap.encode())

@@ -81,6 +81,7 @@ def serve(config: FoxgloveConfig) -> int:
     for key in (k.cam("*", "info"), k.plan, k.stats()):
         rt.consume(key, on_sample)
     rt.every(REPEAT_S, lambda: publish(bridge.repeat(time.time())), "repeat")
+    rt.count_cpu()
     rt.log.info("foxglove live view on ws://%s:%d (keys under %s)", config.host, server.port, k.root)
     print(f"pdnav foxglove: ws://{config.host}:{server.port}", flush=True)
     try:

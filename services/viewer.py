@@ -24,7 +24,6 @@ longest ago evicted), frame bytes (``--frame-memory``), service rows (display.MA
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -113,15 +112,7 @@ def serve(config: ViewerConfig) -> int:
     def on_token(sample: Any) -> None:  # a Zenoh thread: bookkeeping only
         rt.guarded(state.on_alive, str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
 
-    cpu = {"start": time.process_time(), "counted": 0}
-
-    def count_cpu() -> None:
-        """The viewer's own CPU time (all threads) since it started serving, as the ``cpu_ms`` counter."""
-        total = int((time.process_time() - cpu["start"]) * 1e3)
-        rt.stats.count("cpu_ms", total - cpu["counted"])
-        cpu["counted"] = total
-
-    rt.every(0.5, count_cpu, "cpu")
+    rt.count_cpu()
     rt.watch_alive(k.alive("*", "*"), on_token)
     server = start_http(state, config.host, config.port, map_png, config.http_policy(),
                         HttpHooks(rt.stats.count, rt.report))

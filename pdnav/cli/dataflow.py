@@ -88,10 +88,10 @@ def _bench(args: argparse.Namespace) -> int:
     source = _existing(args.input)
     results = {}
     observers = ["none"] + ["viewer"] * args.viewer + ["foxglove"] * args.foxglove
-    runs = [(k, observer) for k in args.proposal_workers for observer in observers]
-    for k, observer in runs:
-        name = f"K{k}" if observer == "none" else f"K{k}_{observer}"
-        viewer = observer == "viewer"
+    rounds = [f"_r{r + 1}" if args.rounds > 1 else "" for r in range(args.rounds)]
+    runs = [(k, observer, rnd) for rnd in rounds for k in args.proposal_workers for observer in observers]
+    for k, observer, rnd in runs:
+        name = (f"K{k}" if observer == "none" else f"K{k}_{observer}") + rnd
         with tempfile.TemporaryDirectory(prefix="pdnav-bench-") as tmp:
             spec = PipelineSpec(
                 input=source, out_dir=Path(tmp), calibration=DEMO_DIR / "tud_stadtmitte_calibration.yaml",
@@ -99,32 +99,35 @@ def _bench(args: argparse.Namespace) -> int:
                 acf_model=args.acf_model, verifier_model=args.verifier_model, proposal_workers=k,
                 pace="max", loop=True, max_in_flight=args.max_in_flight or k + 1,
                 duration=args.duration, warmup=args.warmup, site=f"bench{k}" + ("" if observer == "none" else observer),
-                viewer=viewer, viewer_port=free_port(), viewer_page=True, foxglove=observer == "foxglove",
-                foxglove_port=free_port(), foxglove_client=True,
+                viewer=observer == "viewer", viewer_port=free_port(), viewer_page=True,
+                foxglove=observer == "foxglove", foxglove_port=free_port(), foxglove_client=True,
             )
             print(f"== K={k} proposal worker(s){OBSERVED[observer]}, "
                   f"{args.duration:.0f} s after {args.warmup:.0f} s warm-up, "
-                  f"at most {spec.max_in_flight} frames in flight")
+                  f"at most {spec.max_in_flight} frames in flight{' (round ' + rnd[2:] + ')' if rnd else ''}")
             started = time.time()
             summary = run_pipeline(spec)
             wall = time.time() - started
         _print_summary(summary)
         lat = summary["latency_capture_to_tracks"]
         results[name] = {"fps": round(summary.get("fps", 0.0), 2), "p50_ms": round(lat.get("p50_ms", 0.0), 1),
-                          "p99_ms": round(lat.get("p99_ms", 0.0), 1), "frames": summary["frames_tracked"]}
+                         "p99_ms": round(lat.get("p99_ms", 0.0), 1), "frames": summary["frames_tracked"]}
         if "foxglove_client" in summary:
             results[name]["foxglove_messages"] = sum(summary["foxglove_client"]["messages"].values())
-        if viewer:  # the viewer's own CPU time (its stats counter cpu_ms) over the run's wall time
-            cpu_ms = summary["services"].get("viewer/viewer", {}).get("counters", {}).get("cpu_ms", 0)
-            results[name]["viewer_cpu_pct"] = round(100 * cpu_ms / 1e3 / wall, 1)
+        if observer != "none":  # the observer's own CPU time (its stats counter cpu_ms) over the run's wall time
+            cpu_ms = summary["services"].get(f"{observer}/{observer}", {}).get("counters", {}).get("cpu_ms", 0)
+            results[name][f"{observer}_cpu_pct"] = round(100 * cpu_ms / 1e3 / wall, 1)
     line = {"bench": "pipeline", "input": Path(source).name, "duration_s": args.duration, **results}
     if "K1" in results and "K2" in results and results["K1"]["fps"]:
         line["fps_ratio_K2_over_K1"] = round(results["K2"]["fps"] / results["K1"]["fps"], 3)
     for k in args.proposal_workers:
-        for observer in observers[1:]:
-            if results[f"K{k}"]["fps"]:
-                ratio = results[f"K{k}_{observer}"]["fps"] / results[f"K{k}"]["fps"]
-                line[f"fps_ratio_{observer}_over_none_K{k}"] = round(ratio, 3)
+        for observer in observers[1:]:  # each round's pair ran back to back: the mean of their ratios
+            ratios = [results[f"K{k}_{observer}{rnd}"]["fps"] / results[f"K{k}{rnd}"]["fps"] for rnd in rounds
+                      if results[f"K{k}{rnd}"]["fps"]]
+            if ratios:
+                line[f"fps_ratio_{observer}_over_none_K{k}"] = round(sum(ratios) / len(ratios), 3)
+            if len(ratios) > 1:
+                line[f"fps_ratio_{observer}_over_none_K{k}_rounds"] = [round(r, 3) for r in ratios]
     print(json.dumps(line))
     save_results("pipeline", line, argparse.Namespace(**{**vars(args), "proposal_workers": ",".join(
         map(str, args.proposal_workers))}))
@@ -214,6 +217,9 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
     b.add_argument("--proposal-workers", type=_k_values, default="1,2", metavar="K,...",
                    help="comma-separated K values to compare")
     b.add_argument("--duration", type=float, default=20.0, help="measured seconds per K")
+    b.add_argument("--rounds", type=int, default=1,
+                   help="run every K and observer this many times, interleaved, so that a slow spell of a shared "
+                        "machine hits both sides of a ratio alike; ratios are the mean over the rounds")
     b.add_argument("--warmup", type=float, default=3.0, help="seconds ignored at the start")
     b.add_argument("--max-in-flight", type=int, default=0, metavar="N",
                    help="frames in flight: ingest publishes frame s once tracks of s-N arrived; 0 = K+1")
