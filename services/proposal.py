@@ -26,8 +26,9 @@ WARMUP_IMAGE = np.random.default_rng(0).integers(0, 255, (480, 640, 3), dtype=np
 class ProposalConfig:
     """What ``pdnav serve proposal`` runs with."""
 
-    acf_model: str = option("default", "ACF detector: 'default' (the shipped model) or a model file (.npz, or a "
-                                       "toolbox .mat)")
+    acf_model: str = option("default", "ACF detector: 'default' (the shipped 100-px + 50-px pair, people from 50 px), "
+                                       "'large' (the 100-px model alone), 'upsampled' (it with one upsampled octave), "
+                                       "LARGE.npz+SMALL.npz or a model file (.npz, or a toolbox .mat)")
     limits: LimitOptions = group(LimitOptions, "input bounds")
     workers: WorkerOptions = group(WorkerOptions, "worker share")
     zenoh: ZenohOptions = group(ZenohOptions, "zenoh and keys")

@@ -74,5 +74,19 @@ def test_train_acf_defaults_are_the_shipped_recipe() -> None:
                                                               str(shared_root().joinpath(*NEG_DIR)))
     assert {k: parsed[k] for k in recorded} == recorded
     # options added after the shipped model was trained keep the values the code had then (TrainConfig's)
-    later = {k: v for k, v in asdict(TrainConfig()).items() if k not in recorded and k not in ("pos_dir", "neg_dir")}
+    later = {k: v for k, v in asdict(TrainConfig()).items() if k not in recorded and k not in ("pos_dir", "neg_dir", "scene_dir")}
     assert {k: parsed[k] for k in later} == later
+
+
+def test_train_acf_small_recipe_is_the_shipped_small_model() -> None:
+    """The README's recipe of the default detector's 50-px model parses to the config in its shipped log."""
+    from pdnav.cli.acf_train import train_config
+    from pdnav_core.paths import MODELS_DIR
+
+    line = next(t for t in (MODELS_DIR / "acf_small_train.log").read_text().splitlines() if "] config: " in t)
+    recorded = ast.literal_eval(line.split("] config: ", 1)[1])
+    parsed = asdict(train_config(build_parser().parse_args(
+        ["train", "acf", "--model-ds", "50,20.5", "--model-ds-pad", "64,32", "--max-depth", "3"])))
+    for folder in ("pos_dir", "neg_dir"):  # the shared folders of the machine that trained it
+        recorded.pop(folder), parsed.pop(folder)
+    assert {k: parsed[k] for k in recorded} == recorded

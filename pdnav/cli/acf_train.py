@@ -7,7 +7,7 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from pdnav.cli.options import ACF_MODEL_HELP, shared_default
+from pdnav.cli.options import shared_default
 
 if TYPE_CHECKING:
     from pdnav_core.acf.train import TrainConfig
@@ -15,6 +15,7 @@ if TYPE_CHECKING:
 #: Where the training images are under the shared data folder.
 POS_DIR = ("datasets", "inria", "train_pos_96x160")
 NEG_DIR = ("datasets", "negatives")
+SCENE_DIR = ("datasets", "inria", "train_pos_full")
 
 
 def register(groups: dict[str, argparse._SubParsersAction]) -> None:
@@ -71,6 +72,15 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
                    help="object size in the window (toolbox modelDs); the default detector's small model: 50,20.5")
     p.add_argument("--model-ds-pad", default="128,64", metavar="H,W",
                    help="scanned window (toolbox modelDsPad); the default detector's small model: 64,32")
+    p.add_argument("--scene-positives", action=argparse.BooleanOptionalAction, default=False,
+                   help="add every boxed, untruncated person of the --scene-dir scenes (>= --scene-min-height px, "
+                        "at its real size) and its mirror as positives")
+    p.add_argument("--scene-negatives", action=argparse.BooleanOptionalAction, default=False,
+                   help="from stage 1 on, add the detector's mislocated boxes on the scenes' boxed people "
+                        "(IoU 0.1-0.45) as hard negatives")
+    p.add_argument("--scene-min-height", type=float, default=50.0, help="smallest scene person used as a positive (px)")
+    p.add_argument("--scene-dir", default=shared_default(*SCENE_DIR),
+                   help="full scenes with Pascal VOC person boxes (the default is under $PDNAV_SHARED)")
     p.add_argument("--pos-dir", default=shared_default(*POS_DIR),
                    help="INRIA 96x160 crops (the default is under $PDNAV_SHARED)")
     p.add_argument("--neg-dir", default=shared_default(*NEG_DIR),
@@ -84,13 +94,33 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
                     "detection options; the trees are unchanged. --n-oct-up 1 adds one upsampled pyramid octave, "
                     "so the 100-px model also finds people down to ~50 px (about 3x slower).",
     )
-    m.add_argument("acf_model", metavar="ACF_MODEL", help=ACF_MODEL_HELP)
+    m.add_argument("acf_model", metavar="ACF_MODEL",
+                   help="one ACF model: 'default' or 'large' (the shipped 100-px model), 'small' (the shipped 50-px "
+                        "model), a pdnav .npz or a toolbox .mat")
     m.add_argument("--out", required=True, help="output .npz")
     m.add_argument("--n-oct-up", type=int, default=None,
                    help="upsampled pyramid octaves (toolbox nOctUp); None = the model's")
     m.add_argument("--casc-thr", type=float, default=None,
                    help="soft-cascade rejection threshold (cascThr); None = the model's")
     m.set_defaults(func=_modify)
+
+    c = groups["train"].add_parser(
+        "acf-pair-offset",
+        help="calibrate a small (50-px) ACF model's scores against the large one it is paired with",
+        description="Shift a small model's scores by the offset that gives the pair (the default detector's design: "
+                    "large model on every level, small model on the levels above scale 0.5, one NMS) its lowest "
+                    "reasonable LAMR on the annotated INRIA training scenes resized by --scene-scale (not an "
+                    "evaluation set), and write the calibrated copy (same cascade decisions).",
+    )
+    c.add_argument("small", metavar="SMALL", help="the small model (.npz) to calibrate")
+    c.add_argument("--large", default="large", help="the large model it is paired with: 'large' (shipped) or a .npz")
+    c.add_argument("--out", required=True, help="output .npz (the calibrated small model)")
+    c.add_argument("--scene-scale", type=float, default=0.35,
+                   help="resize factor of the scenes (0.35 puts most of their people at 50-130 px)")
+    c.add_argument("--offsets", default="-10,30,2.5", metavar="LO,HI,STEP", help="offset grid searched")
+    c.add_argument("--scene-dir", default=shared_default(*SCENE_DIR),
+                   help="full scenes with Pascal VOC person boxes (the default is under $PDNAV_SHARED)")
+    c.set_defaults(func=_pair_offset)
 
 
 def log_path_for(model_path: Path) -> Path:
@@ -127,7 +157,8 @@ def train_config(args: argparse.Namespace) -> TrainConfig:
                        big_negatives=args.big_negatives, neg_flip=args.neg_flip, neg_scales=neg_scales,
                        shrink=args.shrink, soft_bin=args.soft_bin, color_smooth=args.color_smooth,
                        discrete=not args.real_boost, ldcf=ldcf, tree=tree, model_ds=model_ds,
-                       model_ds_pad=model_ds_pad)
+                       model_ds_pad=model_ds_pad, scene_dir=args.scene_dir, scene_positives=args.scene_positives,
+                       scene_negatives=args.scene_negatives, scene_min_height=args.scene_min_height)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -162,4 +193,36 @@ def _modify(args: argparse.Namespace) -> int:
     model.info = {**model.info, "modified_from": str(args.acf_model)}
     save_model(args.out, model)
     print(f"wrote {args.out} (n_oct_up {model.opts.pyramid.n_oct_up}, casc_thr {model.opts.casc_thr})")
+    return 0
+
+
+def _pair_offset(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from pdnav_core.acf.calibrate import calibration_frames, fit_offset, with_score_offset
+    from pdnav_core.acf.detector import load_model_any
+    from pdnav_core.acf.model import save_model
+    from pdnav_core.acf.pair import AcfPairDetector
+    from pdnav_core.acf.scenes import annotated_scenes
+    from pdnav_core.errors import ConfigError
+
+    try:
+        lo, hi, step = (float(v) for v in args.offsets.split(","))
+    except ValueError:
+        raise ConfigError(f"--offsets must be LO,HI,STEP, got {args.offsets!r}") from None
+    if step <= 0 or hi < lo or not 0 < args.scene_scale <= 1:
+        raise ConfigError(f"--offsets needs STEP > 0 and HI >= LO, --scene-scale a factor in (0, 1]; got "
+                          f"{args.offsets!r}, {args.scene_scale}")
+    small = load_model_any(args.small)
+    pair = AcfPairDetector(load_model_any(args.large), small)
+    scenes = annotated_scenes(Path(args.scene_dir))
+    best, table = fit_offset(pair, calibration_frames(scenes, args.scene_scale), np.arange(lo, hi + step / 2, step))
+    for c, lamr in table:
+        print(f"offset {c:+7.2f}: reasonable LAMR {100 * lamr:6.2f}%{'  <- best' if c == best else ''}")
+    out = with_score_offset(small, best)
+    out.info = {**out.info, "score_offset_fit": {"scenes": str(args.scene_dir), "n_scenes": len(scenes),
+                                                 "scene_scale": args.scene_scale, "offsets": args.offsets,
+                                                 "large": str(args.large)}}
+    save_model(args.out, out)
+    print(f"wrote {args.out} (scores {best:+.2f})")
     return 0

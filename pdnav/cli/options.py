@@ -9,7 +9,10 @@ from typing import Any
 
 from pdnav_core.paths import shared_root
 
-ACF_MODEL_HELP = "ACF model: 'default' (shipped), a pdnav .npz or a toolbox .mat"
+ACF_MODEL_HELP = ("ACF detector: 'default' (shipped: 100-px and 50-px models on one pyramid, people from 50 px), "
+                  "'large' (the 100-px model alone, from 100 px), 'upsampled' (it with one upsampled octave, from "
+                  "50 px, ~5x the time), 'small' (the 50-px model alone), LARGE.npz+SMALL.npz, a pdnav .npz or a "
+                  "toolbox .mat")
 VERIFIER_MODEL_HELP = "CNN verifier weights: 'default' (shipped) or a .pt from pdnav train verifier"
 INPUT_HELP = "image file, folder of images (sorted by name), MOT sequence folder (img1/) or video"
 

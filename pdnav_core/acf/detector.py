@@ -132,14 +132,16 @@ def load_model_any(spec: str | Path = "default") -> AcfModel:
 
 
 def load_detector(spec: str | Path = "default", fast: bool = True):
-    """The detector of a model spec: ``"default"`` and ``"large"`` (the 100-px model alone, finds people from
-    100 px), ``"upsampled"`` (the 100-px model with one
+    """The detector of a model spec: ``"default"`` (the 100-px and 50-px pair, :mod:`pdnav_core.acf.pair`: people
+    from 50 px), ``"large"`` (the 100-px model alone, finds people from 100 px), ``"upsampled"`` (the 100-px model with one
     upsampled octave, from 50 px at ~4x the time), ``"small"`` (the 50-px model alone, every scale),
     ``LARGE+SMALL`` (a pair of model files), or one ``.npz`` / ``.mat`` file. Returns an :class:`AcfDetector`
     or an ``AcfPairDetector``; both have ``detect(rgb)``."""
     from pdnav_core.acf.pair import AcfPairDetector
 
     text = str(spec)
+    if text == "default":
+        return AcfPairDetector(load_model_any("large"), load_model_any("small"), fast=fast)
     if text == "upsampled":
         from pdnav_core.eval.small_people import with_n_oct_up
 

@@ -50,7 +50,7 @@ class AcfPairDetector:
     ``[small_h, large_h)`` pixels in height (and up to ``small_h / scale`` in an upsampled pyramid).
     """
 
-    def __init__(self, large: AcfModel, small: AcfModel, fast: bool = True, small_offset: float = 0.0) -> None:
+    def __init__(self, large: AcfModel, small: AcfModel, fast: bool = True) -> None:
         small.validate()
         check_pair(large, small)
         self.large = AcfDetector(large, fast=fast)
@@ -61,7 +61,6 @@ class AcfPairDetector:
         self._small = Cascade(fids, thrs, hs, child, small.tree_depth, o.cascade_shrink, o.model_ds_pad[0],
                               o.model_ds_pad[1], o.stride, o.casc_thr)
         self.min_scale = o.model_ds[0] / large.opts.model_ds[0]
-        self.small_offset = float(small_offset)
 
     @property
     def model(self) -> AcfModel:
@@ -77,11 +76,8 @@ class AcfPairDetector:
         pyr = self.large.pyramid(rgb)
         pad = self.model.opts.pyramid.pad
         out = [self.large.level_boxes(pyr, i) for i in range(pyr.n_scales)]
-        small = [level_windows(self._small.scan(level), self.small_model.opts, pyr, i, pad)
-                 for i, level in enumerate(pyr.data) if pyr.scales[i] > self.min_scale]
-        for raw in small:
-            raw[:, 5] += self.small_offset
-        out += small
+        out += [level_windows(self._small.scan(level), self.small_model.opts, pyr, i, pad)
+                for i, level in enumerate(pyr.data) if pyr.scales[i] > self.min_scale]
         return np.concatenate(out) if out else np.zeros((0, 6))
 
     def detect(self, image: np.ndarray) -> np.ndarray:

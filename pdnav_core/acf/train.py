@@ -87,6 +87,10 @@ class TrainConfig:
     tree: TreeParams = field(default_factory=TreeParams)  # tree options (max_depth 2; Caltech models: 5)
     model_ds: tuple[float, float] = W.MODEL_DS  # object size (h, w) in the window; small model: (50, 20.5)
     model_ds_pad: tuple[int, int] = (128, 64)  # scanned window (h, w); small model: (64, 32)
+    scene_dir: str = ""  # full scenes with VOC person boxes ("" = shared datasets/inria/train_pos_full)
+    scene_positives: bool = False  # add every boxed person of the scenes (>= scene_min_height px) and its mirror
+    scene_negatives: bool = False  # from stage 1 on, add the detector's mislocated boxes on the scenes' people
+    scene_min_height: float = 50.0  # smallest person (px) taken as a scene positive
 
     def __post_init__(self) -> None:
         if not self.n_weak or any(n < 1 for n in self.n_weak):
@@ -319,6 +323,17 @@ def train_acf(cfg: TrainConfig, log: TrainLog | None = None):
     log(f"positives: {x1.shape[0]} windows from {pos_dir} (mirrors already in the set, no extra flip; "
         f"{cfg.pos_n_trn ** 2} jitter shifts per crop), "
         f"features {x1.shape[1]}, {time.perf_counter() - t:.1f}s")
+    scenes = None
+    if cfg.scene_positives or cfg.scene_negatives:
+        from pdnav_core.acf import scenes as S
+
+        scene_dir = _resolve(cfg.scene_dir, "datasets", "inria", "train_pos_full")
+        scenes = S.annotated_scenes(scene_dir)
+    if cfg.scene_positives:
+        x_scene = features(S.scene_positive_windows(scenes, hw, cfg.model_ds, cfg.scene_min_height))
+        x1 = np.concatenate([x1, x_scene])
+        log(f"scene positives: {x_scene.shape[0]} windows (people >= {cfg.scene_min_height:g} px and mirrors) from "
+            f"{len(scenes)} annotated scenes of {scene_dir}")
     x0 = np.zeros((0, x1.shape[1]), dtype=np.float32)
     x_fixed = np.zeros((0, x1.shape[1]), dtype=np.float32)  # negatives cut from the positive crops
     if cfg.part_negatives:
@@ -334,6 +349,10 @@ def train_acf(cfg: TrainConfig, log: TrainLog | None = None):
         t = time.perf_counter()
         wins = sample_negatives(neg_files, rng, cfg, detector)
         x_new = features(wins)
+        if cfg.scene_negatives and detector is not None:
+            x_people = features(S.scene_hard_negatives(scenes, detector, hw, cfg.model_ds, cfg.n_per_neg))
+            x_new = np.concatenate([x_new, x_people])
+            log(f"stage {stage}: {x_people.shape[0]} mislocated boxes on the scenes' people as negatives")
         if stage > 0:
             keep = _subset(rng, x0.shape[0], max(cfg.n_neg, cfg.n_acc_neg) - x_new.shape[0])
             x0 = np.concatenate([x0[keep], x_new])
