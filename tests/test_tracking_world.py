@@ -195,22 +195,16 @@ def test_batched_kalman_steps_match_filterpy():
         np.testing.assert_allclose(pk, k.P, rtol=1e-10, atol=1e-12)
 
 
-_CONSTANT_HEIGHT = pytest.mark.xfail(strict=True, reason=(
-    "a person's height error is the same in every frame of the track, but the filter takes each frame's foot+height "
-    "fit as independent: with the camera well below head height, where the box height carries range, the track is "
-    "overconfident"))
-
-
 @pytest.mark.parametrize("measurement,cam_height,dist", [
-    *[("foot", h, d) for h, d in ((0.6, 5.0), (0.6, 8.0), (1.2, 6.0), (3.0, 5.0), (3.0, 9.0))],
-    *[("foot_height", h, d) for h, d in ((1.2, 6.0), (3.0, 5.0), (3.0, 9.0))],
-    *[pytest.param("foot_height", 0.6, d, marks=_CONSTANT_HEIGHT) for d in (5.0, 12.0)]])
+    (m, h, d) for m in ("foot", "foot_height") for h, d in ((0.6, 5.0), (0.6, 12.0), (1.2, 6.0), (3.0, 5.0), (3.0, 9.0))])
 def test_track_nees_within_chi_square_bounds(measurement, cam_height, dist):
     """Consistency of the whole world tracker: walkers drawn from the filter's own motion model (white-noise
     acceleration, start velocity from its prior), each with one height drawn from the height prior, foot and head
     pixels with the FloorNoise the tracker assumes; the track's position NEES at the end of N runs averages inside
     the 99% bounds of chi-square(2N) / N, for cameras below, near and above head height at several ranges. The gate
-    is opened wide (a 1% gate miss would start a second track, which is association, not estimation)."""
+    is opened wide (a 1% gate miss would start a second track, which is association, not estimation). A person's
+    height is the same in every frame: with ``foot_height`` the track carries it as a state, so the prior counts
+    once (fusing each frame's fit, prior included, as independent failed this test from the 0.6 m camera)."""
     from scipy.stats import chi2
 
     from pdnav_core.geometry import FloorNoise
@@ -222,8 +216,8 @@ def test_track_nees_within_chi_square_bounds(measurement, cam_height, dist):
                                 init_velocity_std=0.3, height_range=(0.5, 3.0), gate_probability=1 - 1e-6,
                                 height_prior=HeightPrior(border_px=-1.0, max_position_std=40.0))
     cal = ceiling_camera((0.0, 0.0, cam_height), (0.0, dist, 0.85))
-    rng = np.random.default_rng(int(100 * cam_height + dist) + len(measurement))
-    runs, frames, dt = 80, 30, 1 / FPS
+    rng = np.random.default_rng(7)
+    runs, frames, dt = 100, 25, 1 / FPS
     f, q = cv_transition(2, dt), cv_process_noise(2, dt, params.accel_std**2)
     nees = []
     for _ in range(runs):

@@ -42,12 +42,16 @@ class FloorNoise:
 @dataclass(frozen=True)
 class FloorPoints:
     """Floor points of n boxes: ``xy`` (n, 2) in m, ``cov`` (n, 2, 2) in m², ``valid`` (n,) bool,
-    ``height`` (n,) the implied person height in m (NaN where unknown)."""
+    ``height`` (n,) the implied person height in m (NaN where unknown). The foot + height measurement also gives
+    what the boxes alone say about ``(x, y, H)``, without the height prior, in information form: ``info`` (n, 3, 3)
+    and ``info_vector`` (n, 3) (``info @ (x, y, H)`` at the estimate), so that a track applies the prior once."""
 
     xy: np.ndarray
     cov: np.ndarray
     valid: np.ndarray
     height: np.ndarray
+    info: np.ndarray | None = None
+    info_vector: np.ndarray | None = None
 
 
 def _floor_hits(camera: CameraModel, world_from_cam: RigidTransform, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -34,6 +34,16 @@ Which cues hold is decided per box (``cue_mask``):
   are hidden behind them, the box bottom is a guess): the foot row is dropped. Likewise a head row inside a
   nearer box's upper half is dropped.
 
+A person's height is the same in every frame, so its prior error is too: fused into each frame's fit and those
+fits taken as independent, it would not average out and a track would be overconfident where range comes from
+the box height. The world tracker therefore keeps ``H`` as a track state (a slow random walk, ``drift_std``) and
+takes from each box only what the rows say, the likelihood information of ``(x, y, H)`` at the fit,
+
+    I = [J^T R^-1 J - diag(0, 0, 1/σ_H², 0)] with δ marginalised (Schur complement),    i = I θ̂ (same rows),
+
+(``FloorPoints.info``, ``info_vector``); the prior ``N(H0, σ_H²)`` enters once, when the track is born. The
+prior-laden floor point and covariance still serve gating and association.
+
 A box left without a range cue (both rows dropped), whose fit leaves the camera's front, or whose position
 std exceeds ``max_position_std`` is invalid. The Gauss-Newton steps run box by box in numba (``_gauss_newton``,
 4x4 normal equations solved by Cholesky), the tracker's hot path.
@@ -69,6 +79,9 @@ class HeightPrior:
     """Boxes whose largest floor std exceeds this (m) are invalid."""
     iterations: int = 4
     """Gauss-Newton iterations."""
+    drift_std: float = 0.02
+    """A track's height is a random walk of this std per √s (m; posture, the detector's box convention): the
+    tracker keeps each person's height as a state, so the prior counts once per person, not once per frame."""
 
 
 @dataclass(frozen=True)
@@ -147,8 +160,23 @@ def fuse_foot_and_height(
         dist = np.linalg.norm(theta[:, :2] - c[:2], axis=1)
     valid = ok & (big <= prior.max_position_std**2) & (dist <= noise.max_range)
     xy = np.where(valid[:, None], theta[:, :2], np.nan)
+    lik, lik_vec = _likelihood_information(theta, info, prior)
     return FloorPoints(xy=xy, cov=np.where(valid[:, None, None], pos_cov, np.nan), valid=valid,
-                       height=np.where(valid, theta[:, 2], np.nan))
+                       height=np.where(valid, theta[:, 2], np.nan), info=np.where(valid[:, None, None], lik, np.nan),
+                       info_vector=np.where(valid[:, None], lik_vec, np.nan))
+
+
+def _likelihood_information(theta: np.ndarray, info: np.ndarray, prior: HeightPrior) -> tuple[np.ndarray, np.ndarray]:
+    """What the box says about ``(x, y, H)`` without the height prior: the fit's information ``J^T R^-1 J`` at θ̂
+    less the prior's, its vector ``I θ̂`` less ``H0 / σ_H²``, and the row offset δ marginalised (Schur complement)."""
+    big = info.copy()
+    big[:, 2, 2] -= 1 / prior.std**2
+    vec = np.einsum("nij,nj->ni", info, theta)
+    vec[:, 2] -= prior.mean / prior.std**2
+    b = big[:, :3, 3]
+    d = big[:, 3, 3]
+    lik = big[:, :3, :3] - b[:, :, None] * b[:, None, :] / d[:, None, None]
+    return lik, vec[:, :3] - b * (vec[:, 3] / d)[:, None]
 
 
 @numba.njit(cache=True)

@@ -67,3 +67,31 @@ def update_many(x: np.ndarray, p: np.ndarray, z: np.ndarray, r: np.ndarray) -> t
     i_kh[:, :, :d] -= k
     p = i_kh @ p @ i_kh.transpose(0, 2, 1) + k @ r @ k.transpose(0, 2, 1)
     return x, p
+
+
+def update_information(x: np.ndarray, p: np.ndarray, info: np.ndarray, info_vector: np.ndarray,
+                       slots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Update stacked filters (states (T, n), covariances (T, n, n)) with what a measurement says about the state
+    entries ``slots`` (k,), given in information form: ``info`` (T, k, k), possibly singular (a direction the
+    measurement does not see), and ``info_vector`` (T, k), ``info @`` the measured entries. The information filter's
+    update ``Y+ = P^-1 + S^T I S``, ``y+ = P^-1 x + S^T i``."""
+    y = np.linalg.inv(p)
+    eta = np.einsum("tij,tj->ti", y, x)
+    rows, cols = np.ix_(slots, slots)
+    y[:, rows, cols] += info
+    eta[:, slots] += info_vector
+    p = np.linalg.inv(y)
+    p = 0.5 * (p + p.transpose(0, 2, 1))
+    return np.einsum("tij,tj->ti", p, eta), p
+
+
+def new_filter(mean: np.ndarray, cov: np.ndarray, dim_z: int) -> KalmanFilter:
+    """A filterpy KalmanFilter holding state ``mean`` (n,) with covariance ``cov`` (n, n), measuring the first
+    ``dim_z`` entries."""
+    kf = KalmanFilter(dim_x=len(mean), dim_z=dim_z)
+    kf.x = np.asarray(mean, dtype=np.float64).copy()
+    kf.P = np.asarray(cov, dtype=np.float64).copy()
+    kf.H = np.eye(dim_z, len(mean))
+    if dim_z == 2:
+        kf.inv = inv2
+    return kf

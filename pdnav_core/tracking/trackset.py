@@ -10,6 +10,8 @@ from typing import Callable
 
 import numpy as np
 
+from filterpy.kalman import KalmanFilter
+
 from pdnav_core.tracking.association import mahalanobis, nearest_neighbour, nn_jpda
 from pdnav_core.tracking.kalman import cv_process_noise, cv_transition, new_cv_filter
 from pdnav_core.tracking.params import TrackerParams
@@ -64,10 +66,14 @@ class TrackSet:
         for t in tracks:
             t.kf.predict(F=f, Q=q_unit * self.accel_var(t))
 
-    def update_filters(self, tracks: list[TrackState], z: np.ndarray, r: np.ndarray) -> None:
-        """Update the Kalman filters of ``tracks`` with measurements ``z`` (T, dim), noise ``r`` (T, dim, dim)."""
-        for t, zj, rj in zip(tracks, z, r):
-            t.kf.update(zj, R=rj)
+    def update_filters(self, tracks: list[TrackState], det: list[int], z: np.ndarray, r: np.ndarray) -> None:
+        """Update the Kalman filters of ``tracks`` with detections ``det`` of ``z`` (D, dim), noise ``r`` (D, dim, dim)."""
+        for t, j in zip(tracks, det):
+            t.kf.update(z[j], R=r[j])
+
+    def new_filter(self, j: int, z: np.ndarray, r: np.ndarray) -> KalmanFilter:
+        """The Kalman filter of a track born at detection ``j`` of ``z`` (D, dim) with noise ``r``: at rest."""
+        return new_cv_filter(z[j], r[j], self.init_velocity_std(z[j]))
 
     def step(
         self,
@@ -102,7 +108,7 @@ class TrackSet:
         matched_d = np.zeros(n_det, dtype=bool)
         if pairs:
             rows, cols = map(list, zip(*pairs))
-            self.update_filters([self.tracks[i] for i in rows], z[cols], r[cols])
+            self.update_filters([self.tracks[i] for i in rows], cols, z, r)
         for i, j in pairs:
             t = self.tracks[i]
             t.last_box = boxes[j]
@@ -122,7 +128,7 @@ class TrackSet:
         self._prune()
         unmatched = np.flatnonzero(~matched_d)
         for j in unmatched[self.may_start(boxes[unmatched])]:
-            track_of[j] = self._birth(stamp, z[j], r[j], boxes[j], camera_id)
+            track_of[j] = self._birth(stamp, self.new_filter(j, z, r), boxes[j], camera_id)
         return track_of
 
     def may_start(self, boxes: np.ndarray) -> np.ndarray:
@@ -142,8 +148,7 @@ class TrackSet:
             keep.append(t)
         self.tracks = keep
 
-    def _birth(self, stamp: float, z: np.ndarray, r: np.ndarray, box: np.ndarray, camera_id: str) -> int:
-        kf = new_cv_filter(z, r, self.init_velocity_std(z))
+    def _birth(self, stamp: float, kf: KalmanFilter, box: np.ndarray, camera_id: str) -> int:
         t = TrackState(self._next_id, kf, stamp, box, camera_id, self.params.confirm_window)
         self.on_update(t, box)
         if self.params.confirm_hits <= 1:

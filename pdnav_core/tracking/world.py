@@ -33,7 +33,8 @@ from pdnav_core.geometry.height_prior import fuse_foot_and_height
 from pdnav_core.geometry.transforms import RigidTransform, planar_pose
 from pdnav_core.errors import PdnavError
 from pdnav_core.tracking.clock import CameraClock
-from pdnav_core.tracking.kalman import cv_process_noise, cv_transition, max_eig2, predict_many, update_many
+from pdnav_core.tracking.kalman import (cv_process_noise, cv_transition, max_eig2, new_filter, predict_many,
+                                        update_information, update_many)
 from pdnav_core.tracking.params import WorldTrackerParams
 from pdnav_core.tracking.track import TrackEstimate, TrackState
 from pdnav_core.tracking.trackset import TrackSet
@@ -55,12 +56,21 @@ class _Measurement:
     cov: np.ndarray
     boxes: np.ndarray
     world_from_cam: RigidTransform
+    info: np.ndarray | None = None
+    info_vector: np.ndarray | None = None
 
 
 class _FloorTrackSet(TrackSet):
+    """Floor tracks ``[x, y, vx, vy]`` (m, m/s); with the ``foot_height`` measurement also the person's height ``H``
+    (m, a slow random walk), so that each person's height is learned once and the height prior counts once."""
+
     def __init__(self, params: WorldTrackerParams) -> None:
         super().__init__(params, dim=2)
         self.wp = params
+        self.with_height = params.measurement == "foot_height"
+        self.info: np.ndarray | None = None
+        """(D, 3, 3) and (D, 3): what the detections being fused say about (x, y, H) (``FloorPoints.info``)."""
+        self.info_vector: np.ndarray | None = None
 
     def accel_var(self, track: TrackState) -> float:
         return self.wp.accel_std**2
@@ -71,18 +81,62 @@ class _FloorTrackSet(TrackSet):
     def too_uncertain(self, track: TrackState) -> bool:
         return max_eig2(track.kf.P) > self.wp.max_position_std**2
 
+    def motion(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Transition F and process noise Q over ``dt`` s: constant velocity, and the height's random walk."""
+        f, q = cv_transition(2, dt), cv_process_noise(2, dt, self.wp.accel_std**2)
+        if not self.with_height:
+            return f, q
+        f5, q5 = np.eye(5), np.zeros((5, 5))
+        f5[:4, :4], q5[:4, :4] = f, q
+        q5[4, 4] = self.wp.height_prior.drift_std**2 * dt
+        return f5, q5
+
+    def predicted(self, t: TrackState, stamp: float) -> tuple[np.ndarray, np.ndarray]:
+        dt = stamp - t.stamp
+        if dt <= 0:
+            return t.kf.x.copy(), t.kf.P.copy()
+        f, q = self.motion(dt)
+        return f @ t.kf.x, f @ t.kf.P @ f.T + q
+
     def predict_filters(self, tracks: list[TrackState], dt: float) -> None:
-        """All tracks share one motion noise: one batched predict."""
-        q = cv_process_noise(2, dt, self.wp.accel_std**2)
-        x, p = predict_many(np.stack([t.kf.x for t in tracks]), np.stack([t.kf.P for t in tracks]), cv_transition(2, dt), q)
+        """All tracks share one motion model: one batched predict."""
+        self._store(tracks, *predict_many(*self._stack(tracks), *self.motion(dt)))
+
+    def update_filters(self, tracks: list[TrackState], det: list[int], z: np.ndarray, r: np.ndarray) -> None:
+        """One batched update: the floor point, or with the height state what the box says about (x, y, H)."""
+        x, p = self._stack(tracks)
+        if self.with_height:
+            self._store(tracks, *update_information(x, p, self.info[det], self.info_vector[det], _HEIGHT_SLOTS))
+        else:
+            self._store(tracks, *update_many(x, p, z[det], r[det]))
+
+    def new_filter(self, j: int, z: np.ndarray, r: np.ndarray):
+        """At rest; with the height state, the box's (x, y, H) under the height prior."""
+        if not self.with_height:
+            return super().new_filter(j, z, r)
+        prior = self.wp.height_prior
+        info, vec = self.info[j].copy(), self.info_vector[j].copy()
+        info[2, 2] += 1 / prior.std**2
+        vec[2] += prior.mean / prior.std**2
+        cov3 = np.linalg.inv(info)
+        mean, cov = np.zeros(5), np.zeros((5, 5))
+        mean[_HEIGHT_SLOTS] = cov3 @ vec
+        cov[np.ix_(_HEIGHT_SLOTS, _HEIGHT_SLOTS)] = cov3
+        cov[2, 2] = cov[3, 3] = self.wp.init_velocity_std**2
+        return new_filter(mean, cov, 2)
+
+    @staticmethod
+    def _stack(tracks: list[TrackState]) -> tuple[np.ndarray, np.ndarray]:
+        return np.stack([t.kf.x for t in tracks]), np.stack([t.kf.P for t in tracks])
+
+    @staticmethod
+    def _store(tracks: list[TrackState], x: np.ndarray, p: np.ndarray) -> None:
         for t, xt, pt in zip(tracks, x, p):
             t.kf.x, t.kf.P = xt, pt
 
-    def update_filters(self, tracks: list[TrackState], z: np.ndarray, r: np.ndarray) -> None:
-        """One batched update of the associated tracks."""
-        x, p = update_many(np.stack([t.kf.x for t in tracks]), np.stack([t.kf.P for t in tracks]), z, r)
-        for t, xt, pt in zip(tracks, x, p):
-            t.kf.x, t.kf.P = xt, pt
+
+_HEIGHT_SLOTS = np.array([0, 1, 4])
+"""State entries x, y, H of a floor track with the height state."""
 
 
 class WorldTracker:
@@ -156,7 +210,9 @@ class WorldTracker:
         reject(self.rejections, "implausible_height", int(odd.sum()), f"{where}: box implies a person outside {lo}-{hi} m",
                logging.DEBUG)
         v = floor.valid & ~odd
-        m = _Measurement(camera_id, stamp, floor.xy[v], floor.cov[v], boxes[v], world_from_cam)
+        m = _Measurement(camera_id, stamp, floor.xy[v], floor.cov[v], boxes[v], world_from_cam,
+                         None if floor.info is None else floor.info[v],
+                         None if floor.info_vector is None else floor.info_vector[v])
         heapq.heappush(self._buffer, (stamp, next(self._seq), m))
         self._newest = max(self._newest, stamp if now is None else min(stamp, float(now)))
         self._release(self._newest - self.params.reorder_window_s)
@@ -213,6 +269,7 @@ class WorldTracker:
         def expected(xy: np.ndarray) -> np.ndarray:
             return floor_to_image(cal.camera, m.world_from_cam, xy)[1]
 
+        self._set.info, self._set.info_vector = m.info, m.info_vector
         self._set.step(m.stamp, m.xy, m.cov, m.boxes, m.camera_id, expected)
         self._fused_until = m.stamp
 
