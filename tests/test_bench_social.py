@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from pdnav_core.bench.social import (
-    SCENES, Crowd, Perception, Scene, TrackerNoise, aggregate, bench_social, head_on_passes, make_scene,
+    SCENES, SPAWN_CLEAR_M, Crowd, Perception, Scene, TrackerNoise, aggregate, bench_social, head_on_passes, make_scene,
     run_episode, wilson,
 )
 from pdnav_core.errors import ConfigError
@@ -93,6 +93,7 @@ def test_scenes_are_valid_and_walkers_move():
     for kind in SCENES:
         sc = make_scene(kind, rng)
         assert 5 <= len(sc.peds) <= 25
+        assert np.linalg.norm(sc.peds[:, :2] - np.array(sc.start[:2]), axis=1).min() >= SPAWN_CLEAR_M
         grid = sc.grid()
         assert not grid.obstacle[grid.world_to_cell(*sc.start[:2])]
         assert not grid.obstacle[grid.world_to_cell(*sc.goal)]

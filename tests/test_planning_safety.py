@@ -79,17 +79,18 @@ def test_non_yielding_walker_into_a_stopped_robot_is_evaded():
 
 
 def test_evasion_stays_out_of_walls():
-    """In a 1.6 m corridor the only way out of a walker's way is backwards, never into a wall."""
+    """In a 1.6 m corridor a walker on the centre line cannot be passed: the robot makes for the side, as far
+    as the wall allows and never into it."""
     occ = np.zeros((16, 200), dtype=bool)
     occ[0, :] = occ[-1, :] = True
     grid = OccupancyGrid.from_array(occ, 0.1)
     layer = SafetyLayer(grid, 0.25, 1.0, 1.5)
     pose = np.array([5.0, 0.8, 0.0])
-    for k in range(20):
+    for k in range(25):
         v, w, mode = layer.command(pose, 0.0, 0.0, [Person(9.0 - 1.3 * k * DT, 0.8, -1.3, 0.0, id=1)], k * DT)
         pose = pose + np.array([v * math.cos(pose[2]) * DT, v * math.sin(pose[2]) * DT, w * DT])
         assert not layer.blocked[grid.world_to_cell(pose[0], pose[1])]
-    assert pose[0] < 5.0  # it backed away
+    assert pose[1] < 0.5  # it moved out of the centre line
 
 
 def test_dropped_track_is_coasted_then_forgotten():

@@ -49,6 +49,7 @@ EXIT_M = 1.0
 """A walker this close to its last waypoint leaves the scene (parked far away, no longer tracked). Waypoints at
 the border are 0.3 m from the wall, whose repulsion stops walkers 0.6-1.2 m short of them (measured in corridor
 scenes): with 0.6 m two thirds of the corridor's walkers stayed, standing on the robot's goal."""
+SPAWN_CLEAR_M = 1.5  #: pedestrians start at least this far (centres) from the robot's start [m]
 STANDING_MPS = 0.05  #: a robot slower than this at a first contact was standing: the person walked into it
 PARKED = 1e4  #: coordinate where pedestrians who left the scene are parked [m]
 
@@ -156,6 +157,25 @@ def _walker(rng: np.random.Generator, start: np.ndarray, route: list[tuple[float
     return np.array([start[0], start[1], v[0], v[1]])
 
 
+def _clear_of(start: tuple[float, ...], draw: Callable[[], Any]) -> Any:
+    """``draw()`` again until its start point (the value, or its first item) lies ``SPAWN_CLEAR_M`` or more from
+    the robot's ``start``: a pedestrian placed on the robot would be a collision at t = 0 that no planner causes."""
+    while True:
+        out = draw()
+        a = out[0] if isinstance(out, tuple) else out
+        if math.dist(a[:2], start[:2]) >= SPAWN_CLEAR_M:
+            return out
+
+
+def _plaza_crossing(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Start and end of a walk across the plaza, from one side to the opposite one."""
+    u = rng.uniform
+    side = rng.integers(4)
+    pts = [np.array([u(1, 13), 0.7]), np.array([u(1, 13), 13.3]), np.array([0.7, u(1, 13)]),
+           np.array([13.3, u(1, 13)])]
+    return pts[side], pts[side ^ 1]
+
+
 def make_scene(kind: str, rng: np.random.Generator, n_people: int | None = None,
                non_yielding_share: float = 0.2) -> Scene:
     """A random scene of type ``kind`` (one of :data:`SCENES`) with ``n_people`` (default: 5-25 at random)."""
@@ -194,7 +214,7 @@ def make_scene(kind: str, rng: np.random.Generator, n_people: int | None = None,
         walls = [(6.9, 0, 7.1, door_y - 0.9), (6.9, door_y + 0.9, 7.1, 10.0)]
         for _ in range(n):
             left = rng.random() < 0.5
-            a = np.array([u(0.8, 5.5) if left else u(8.5, 13.2), u(0.8, 9.2)])
+            a = _clear_of(start, lambda: np.array([u(0.8, 5.5) if left else u(8.5, 13.2), u(0.8, 9.2)]))
             b = (u(8.5, 13.2) if left else u(0.8, 5.5), u(0.8, 9.2))
             route = [(7.0, door_y + u(-0.3, 0.3)), b]
             peds.append(_walker(rng, a, route))
@@ -213,10 +233,7 @@ def make_scene(kind: str, rng: np.random.Generator, n_people: int | None = None,
                 peds.append(np.array([c[0] + r * math.cos(ang), c[1] + r * math.sin(ang), 0.0, 0.0]))
                 routes.append([])
         while len(peds) < n:
-            side = rng.integers(4)
-            pts = [np.array([u(1, 13), 0.7]), np.array([u(1, 13), 13.3]), np.array([0.7, u(1, 13)]),
-                   np.array([13.3, u(1, 13)])]
-            a, b = pts[side], pts[side ^ 1]
+            a, b = _clear_of(start, lambda: _plaza_crossing(rng))
             peds.append(_walker(rng, a, [(float(b[0]), float(b[1]))]))
             routes.append([(float(b[0]), float(b[1]))])
     state = np.array(peds, dtype=float).reshape(-1, 4)

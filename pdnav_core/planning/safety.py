@@ -16,8 +16,8 @@ walk on at their tracked velocity, their track first brought forward by its age 
 2. **stop** (turning in place is allowed) when standing still stays clear for ``evade_horizon_s``;
 3. **evade**: someone would walk into the stopped robot (a person who does not yield), so it picks, from a
    window of speeds (backwards included) and turn rates, the command that keeps the most clearance over
-   ``evade_horizon_s`` without entering the inflated static map, the one nearest the follower's among those that
-   stay fully clear.
+   ``evade_horizon_s`` without entering the inflated static map: the most slack (up to ``evade_buffer_m``), less
+   ``evade_nearness`` times the distance ``|dv| + 0.3 |dw|`` from the follower's command.
 
 Tracks that disappear (tracker drop-outs) are remembered for ``memory_s`` and coasted at their last velocity.
 """
@@ -45,11 +45,14 @@ class SafetyParams:
     margin_m: float = 0.2  #: protective clearance kept beyond contact, now [m]
     margin_growth: float = 0.1  #: extra clearance per second of prediction (velocity uncertainty) [m/s]
     stop_horizon_s: float = 1.5  #: the (slowed) follower command must stay clear this long [s]
-    evade_horizon_s: float = 2.5  #: a stopped robot evades a person predicted to reach it within this [s]
+    evade_horizon_s: float = 3.0  #: a stopped robot evades a person predicted to reach it within this [s]
     reverse_speed: float = 0.3  #: fastest backwards speed when evading [m/s]
+    evade_speed: float = 1.0  #: fastest forward speed when evading (at most the robot's) [m/s]
     speed_steps: int = 6  #: slow-down shares and evasion speeds tried
     turn_steps: int = 7  #: evasion turn rates tried, from -max to +max
-    memory_s: float = 1.0  #: a track that disappears is coasted this long [s]
+    evade_buffer_m: float = 0.3  #: evading, extra slack up to this is worth more than staying near the follower [m]
+    evade_nearness: float = 0.05  #: slack [m] traded for a unit of distance from the follower's command
+    memory_s: float = 2.0  #: a track that disappears is coasted this long [s]
     dt: float = 0.1  #: roll-out step [s]
 
     def validate(self) -> None:
@@ -57,8 +60,9 @@ class SafetyParams:
         checks = {
             "body_m": self.body_m >= 0, "margin_m": self.margin_m >= 0, "margin_growth": self.margin_growth >= 0,
             "stop_horizon_s": self.stop_horizon_s > 0, "evade_horizon_s": self.evade_horizon_s > 0,
-            "reverse_speed": self.reverse_speed >= 0, "speed_steps": self.speed_steps >= 2,
+            "reverse_speed": self.reverse_speed >= 0, "evade_speed": self.evade_speed > 0, "speed_steps": self.speed_steps >= 2,
             "turn_steps": self.turn_steps >= 2, "memory_s": self.memory_s >= 0, "dt": self.dt > 0,
+            "evade_buffer_m": self.evade_buffer_m >= 0, "evade_nearness": self.evade_nearness >= 0,
         }
         for name, ok in checks.items():
             if not ok:
@@ -87,7 +91,7 @@ class SafetyLayer:
         self.grid, self.max_speed, self.max_turn_rate = grid, max_speed, max_turn_rate
         self.blocked = grid.inflated(robot_radius)
         p = self.params
-        speeds = np.linspace(-p.reverse_speed, max_speed, p.speed_steps)
+        speeds = np.linspace(-p.reverse_speed, min(p.evade_speed, max_speed), p.speed_steps)
         turns = np.linspace(-max_turn_rate, max_turn_rate, p.turn_steps)
         self._window = np.stack(np.meshgrid(speeds, turns, indexing="ij"), axis=-1).reshape(-1, 2)
         self._shares = np.linspace(1.0, 0.0, p.speed_steps)[:-1]
@@ -160,5 +164,5 @@ class SafetyLayer:
         slack = self._slack(pose, window, crowd, p.evade_horizon_s)
         slack[self._enters_map(pose, window, p.evade_horizon_s)] = -np.inf
         near = np.abs(window[:, 0] - v) + 0.3 * np.abs(window[:, 1] - w)
-        k = int(np.lexsort((near, -np.minimum(slack, 0.0)))[0])
+        k = int(np.argmax(np.minimum(slack, p.evade_buffer_m) - p.evade_nearness * near))
         return float(window[k, 0]), float(window[k, 1]), "evade"

@@ -19,7 +19,8 @@ robot (at ``robot_speed``, in a straight line) could reach that cell, so the rob
 instead of fleeing the whole segment; beyond the horizon the person is assumed to stay at its end.
 
 Passing side: a half Gaussian on the person's right (``w < 0``, like the ROS passing layer), lateral sigma
-``passing_sigma``, makes the robot overtake and meet people on their LEFT. Cells within
+``passing_sigma``, tapered by ``1 - (w / passing_reach)^2`` to nothing at ``passing_reach`` (a person walking by
+farther away costs nothing), makes the robot overtake and meet people on their LEFT. Cells within
 ``body_radius + robot_radius`` of the person's current position are lethal.
 
 Costs are extra metres per metre travelled; the planner adds them to the path length.
@@ -65,7 +66,8 @@ class Person:
 
 @dataclass(frozen=True)
 class SocialParams:
-    """Parameters of the human-aware cost (defaults: Kirby 2010 sigmas; amplitudes tuned on the scenarios)."""
+    """Parameters of the human-aware cost (defaults: Kirby 2010 sigmas; the personal-space amplitude tuned on the
+    scenarios, the passing cost on `pdnav bench social` seeds 5-7)."""
 
     amplitude: float = 8.0  #: peak personal-space cost (extra metres per metre travelled)
     sigma_speed_gain: float = 2.0  #: Kirby: s_front = max(gain * speed, sigma_min)  [s]
@@ -73,8 +75,9 @@ class SocialParams:
     sigma_max: float = 2.0  #: cap on s_front (ours, keeps the cost window bounded) [m]
     side_ratio: float = 2.0 / 3.0  #: Kirby: s_side = side_ratio * s_front
     rear_ratio: float = 0.5  #: Kirby: s_rear = rear_ratio * s_front
-    passing_amplitude: float = 6.0  #: peak extra cost of the half Gaussian on the person's right
-    passing_sigma: float = 1.5  #: lateral sigma of the passing cost, to the person's right [m]
+    passing_amplitude: float = 12.0  #: peak extra cost of the half Gaussian on the person's right
+    passing_sigma: float = 2.0  #: lateral sigma of the passing cost, to the person's right [m]
+    passing_reach: float = 3.0  #: the passing cost tapers, ``1 - (w / reach)^2``, to 0 this far to the right [m]
     body_radius: float = 0.3  #: person's body radius; the lethal core adds the robot radius [m]
     standing_speed: float = 0.1  #: below this speed a person counts as standing (no heading) [m/s]
     max_speed: float = 2.5  #: speeds above this are clipped (tracker glitches) [m/s]
@@ -89,7 +92,7 @@ class SocialParams:
             "amplitude": self.amplitude >= 0, "passing_amplitude": self.passing_amplitude >= 0,
             "sigma_min": self.sigma_min > 0, "sigma_max": self.sigma_max >= self.sigma_min,
             "side_ratio": self.side_ratio > 0, "rear_ratio": self.rear_ratio > 0,
-            "passing_sigma": self.passing_sigma > 0, "body_radius": self.body_radius >= 0,
+            "passing_sigma": self.passing_sigma > 0, "passing_reach": self.passing_reach > 0, "body_radius": self.body_radius >= 0,
             "horizon_s": self.horizon_s >= 0, "horizon_min_weight": 0 <= self.horizon_min_weight <= 1,
             "cutoff": self.cutoff > 0, "robot_speed": self.robot_speed >= 0, "time_window_s": self.time_window_s >= 0,
             "standing_speed": self.standing_speed > 0, "max_speed": self.max_speed >= self.standing_speed,
@@ -118,14 +121,14 @@ def _stamp_person(
     res: float,
     person: tuple[float, float, float, float],
     sigmas: tuple[float, float, float, float],
-    amps: tuple[float, float, float],
+    amps: tuple[float, float, float, float],
     timing: tuple[float, float, float, float, float, float, float],
     box: tuple[float, float, float, float],
 ) -> None:
     """Max-combine one person's personal-space and passing cost into ``social`` (rows y, cols x).
 
     ``person`` = (px, py, cos_h, sin_h), ``sigmas`` = (front, rear, side, passing), ``amps`` = (personal, passing,
-    cutoff), ``timing`` = (segment length, horizon, min weight, time window, robot x, robot y, 1/robot speed or 0),
+    cutoff, passing reach), ``timing`` = (segment length, horizon, min weight, time window, robot x, robot y, 1/robot speed or 0),
     ``box`` = (u_lo, u_hi, w_lo, w_hi) the person-frame rectangle outside which the cost is below the cutoff.
     The Gaussian slides along the predicted segment ``[0, length]``; with ``1/robot speed > 0`` only the part the
     person walks within ``time_window`` of the robot's straight-line arrival time at the cell counts.
@@ -133,7 +136,7 @@ def _stamp_person(
     ox, oy = origin
     px, py, cos_h, sin_h = person
     s_front, s_rear, s_side, s_pass = sigmas
-    amp, pass_amp, cutoff = amps
+    amp, pass_amp, cutoff, reach = amps
     length, horizon, min_weight, time_window, rx, ry, inv_robot_speed = timing
     u_lo, u_hi, w_lo, w_hi = box
     inv_f, inv_r = 0.5 / (s_front * s_front), 0.5 / (s_rear * s_rear)
@@ -170,12 +173,12 @@ def _stamp_person(
             du2, w2 = du * du, w * w
             e_u = du2 * (inv_f if du > 0.0 else inv_r)
             e_personal = e_u + w2 * inv_s
-            e_pass = e_u + w2 * inv_p if w < 0.0 and pass_amp > 0.0 else np.inf
+            e_pass = e_u + w2 * inv_p if -reach < w < 0.0 and pass_amp > 0.0 else np.inf
             if e_personal > e_cut and e_pass > e_cut:
                 continue
             c = amp * math.exp(-e_personal)
             if e_pass < e_cut:
-                c += pass_amp * math.exp(-e_pass)
+                c += pass_amp * math.exp(-e_pass) * (1.0 - w2 / (reach * reach))
             if length > 0.0:
                 c *= 1.0 - (1.0 - min_weight) * s / length
             if c > social[i, j]:
@@ -209,7 +212,7 @@ def add_person_cost(
     if peak <= params.cutoff:
         return
     k = math.sqrt(2.0 * math.log(peak / params.cutoff))  # Gaussian radius (in sigmas) where cost = cutoff
-    right = max(s_side, params.passing_sigma if pass_amp > 0 else 0.0)
+    right = max(k * s_side, min(k * params.passing_sigma, params.passing_reach) if pass_amp > 0 else 0.0)
     rx, ry = robot_xy if robot_xy is not None else (0.0, 0.0)
     inv_speed = 1.0 / params.robot_speed if robot_xy is not None and params.robot_speed > 0 else 0.0
     _stamp_person(
@@ -218,9 +221,9 @@ def add_person_cost(
         float(resolution),
         (float(person.x), float(person.y), cos_h, sin_h),
         (s_front, s_rear, s_side, params.passing_sigma),
-        (params.amplitude, pass_amp, params.cutoff),
+        (params.amplitude, pass_amp, params.cutoff, params.passing_reach),
         (length, params.horizon_s, params.horizon_min_weight, params.time_window_s, float(rx), float(ry), inv_speed),
-        (-k * s_rear, length + k * s_front, -k * right, k * s_side),
+        (-k * s_rear, length + k * s_front, -right, k * s_side),
     )
 
 
