@@ -102,7 +102,7 @@ def test_toolbox_file_errors(mat_path, tmp_path):
 
 
 def test_load_detector_specs(tmp_path, monkeypatch, mat_path):
-    monkeypatch.setattr(detector_mod, "DEFAULT_MODEL", tmp_path / "acf_default.npz")
+    monkeypatch.setitem(detector_mod.SHIPPED, "small", tmp_path / "acf_small.npz")
     with pytest.raises(DataNotFoundError, match="pdnav train acf"):
         load_detector("default")
     with pytest.raises(InputError):
