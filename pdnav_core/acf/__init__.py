@@ -3,8 +3,11 @@
 Detection::
 
     from pdnav_core.acf import load_detector
-    det = load_detector("default" | "model.npz" | "AcfInriaDetector.mat", fast=True)
+    det = load_detector("default" | "large" | "upsampled" | "model.npz" | "AcfInriaDetector.mat", fast=True)
     boxes = det.detect(rgb)   # (n, 5) float64 [x, y, w, h, score], toolbox coordinates, by decreasing score
+
+``"default"`` is the pair of the shipped 100-px and 50-px models on one channel pyramid
+(:class:`AcfPairDetector`, people from 50 px); ``"large"`` the 100-px model alone.
 
 Every toolbox model loads: ``AcfInriaDetector``, the small-people ``AcfCaltech+Detector`` (softBin 1, shrink 2,
 depth-5 trees) and the LDCF models (``LdcfCaltechDetector``, ``LdcfInriaDetector``: decorrelating filters on
@@ -20,11 +23,13 @@ from pdnav_core.acf.detector import AcfDetector, detect, load_detector, load_mod
 from pdnav_core.acf.model import AcfModel, load_model, load_toolbox_model, save_model
 from pdnav_core.acf.nms import bb_nms
 from pdnav_core.acf.options import ChnsOptions, DetectorOptions, NmsOptions, PyramidOptions
+from pdnav_core.acf.pair import AcfPairDetector
 from pdnav_core.acf.pyramid import Pyramid, chns_pyramid_luv, pyramid_scales
 
 __all__ = [
     "AcfDetector",
     "AcfModel",
+    "AcfPairDetector",
     "ChnsOptions",
     "DetectorOptions",
     "NmsOptions",
