@@ -1,20 +1,19 @@
-# The pdnav demo as containers: a Zenoh router and one container per service, all on one compose network.
-#   docker compose up --build                 # the demo: OpenCV's vtest.avi -> proposals -> detections -> tracks -> plan
-#                                             # watch it at http://127.0.0.1:8765 (the viewer container)
-#   docker compose up --scale proposal=2      # two ACF workers share the camera stream (see deploy/README.md)
-# Every service is `pdnav serve <name> ...` from deploy/Dockerfile, a Zenoh client of the router `zenoh`
-# (deploy/zenoh/client.json5 + PDNAV_ZENOH_CONNECT). The router's port 7447 is published on the docker host's
-# loopback only (it takes plain TCP without authentication): a Zenoh client on the docker host can subscribe to
-# pdnav/demo/tracks and pdnav/demo/robot/plan, or publish pdnav/demo/robot/goal, at tcp/127.0.0.1:7447. To
-# open it to other hosts, use the secured router config (deploy/README.md, "Opening the compose router").
-# tests/test_deploy_compose.py checks this file and runs each service's command as a local process.
+# The pdnav demo as containers: a Zenoh router and one container per service, all on one compose network, all
+# from one image (pdnav:latest, deploy/Dockerfile), built once by the router service.
+#   docker compose up --build                 # the demo, site "demo": OpenCV's vtest.avi -> proposals ->
+#                                             # detections -> tracks -> plan; watch it at http://127.0.0.1:8765
+#   docker compose up -d --scale proposal=2   # two ACF workers share the camera stream (see deploy/README.md)
+#   python examples/outside_client.py --site demo    # tracks and a plan, from the docker host
+# Every service is `pdnav serve <name> ...`, a Zenoh client of the router `zenoh` (deploy/zenoh/client.json5 +
+# PDNAV_ZENOH_CONNECT). The router's port 7447 is published on the docker host's loopback only (it takes plain
+# TCP without authentication): to open it to other hosts, use the secured configs (deploy/README.md, "Opening
+# the compose router"). Hosts without Docker Hub build from a local base: bash scripts/docker-build.sh.
+# tests/test_docker_compose.py builds and runs this file on a Docker engine; tests/test_deploy_compose.py checks
+# it and runs each service's command as a local process.
 name: pdnav
 
 x-pdnav-service: &pdnav-service
-  image: pdnav:latest
-  build:
-    context: .
-    dockerfile: deploy/Dockerfile
+  image: ${PDNAV_IMAGE:-pdnav:latest}
   depends_on: [zenoh]
   restart: unless-stopped
   stop_grace_period: 15s
@@ -26,15 +25,22 @@ x-pdnav-service: &pdnav-service
 
 services:
   zenoh:
-    # The router image's protocol must match the eclipse-zenoh Python package of the services (1.10.x).
-    image: eclipse/zenoh:1.10.2
-    command: ["-c", "/etc/zenoh/router.json5"]
-    volumes:
-      - ./deploy/zenoh/compose-router.json5:/etc/zenoh/router.json5:ro
+    # The project's router (deploy/zenoh_router.py: the eclipse-zenoh package of the services, in router mode),
+    # so its protocol is always the services' (constraints.txt pins eclipse-zenoh). This service builds the
+    # image every service runs; the build arguments (deploy/Dockerfile) default to PyPI, PyTorch's CPU index
+    # and python:3.11-slim.
+    image: ${PDNAV_IMAGE:-pdnav:latest}
+    build:
+      context: .
+      dockerfile: deploy/Dockerfile
+      network: ${PDNAV_BUILD_NETWORK:-default}
+    entrypoint: [python, deploy/zenoh_router.py]
+    command: [deploy/zenoh/compose-router.json5]
     # Loopback only: publishing "7447:7447" would take unauthenticated traffic on every interface of the host.
     ports:
-      - "127.0.0.1:7447:7447"
+      - "127.0.0.1:${PDNAV_ROUTER_PORT:-7447}:7447"
     restart: unless-stopped
+    stop_grace_period: 15s
 
   ingest:
     <<: *pdnav-service
@@ -77,4 +83,4 @@ services:
     # the port can be published, and is published on the host's loopback only.
     command: [serve, viewer, --host, 0.0.0.0, --port, "8765", --map, pdnav_core/data/demo/vtest_map.yaml]
     ports:
-      - "127.0.0.1:8765:8765"
+      - "127.0.0.1:${PDNAV_VIEWER_PORT:-8765}:8765"

@@ -1,31 +1,76 @@
-# The pdnav services image: one image, one service per container (docker-compose.yml picks the command).
-#   docker build -f deploy/Dockerfile -t pdnav .        (build context: the repository root)
-#   docker run --rm pdnav serve tracker --connect tcp/zenoh:7447 --zenoh-mode client
-FROM python:3.11-slim
+# The pdnav image: one image for every container of docker-compose.yml (the router and the six services).
+#   docker compose build                      (or: docker build -f deploy/Dockerfile -t pdnav:latest .)
+#   docker run --rm pdnav:latest serve tracker --connect tcp/zenoh:7447 --zenoh-mode client
+# Build arguments, each defaulting to what an ordinary Docker host uses:
+#   BASE_IMAGE    a Debian-based image with python3 (3.11, the torch wheel's) and its venv module
+#                 (python:3.11-slim; scripts/docker-base.sh makes one from Debian's archive, for hosts without
+#                 Docker Hub)
+#   PYTHON_INDEX  the Python package index (PyPI)
+#   TORCH_INDEX   an extra index for torch's CPU build (PyTorch's); empty: none
+#   FIND_LINKS    an extra folder/URL of wheels (pip --find-links); empty: none
+# Versions come from constraints.txt (torch==2.13.0+cpu: never a CUDA build, whatever the indexes hold).
+ARG BASE_IMAGE=python:3.11-slim
 
-ENV PYTHONUNBUFFERED=1 \
-    PIP_NO_CACHE_DIR=1 \
-    PIP_DISABLE_PIP_VERSION_CHECK=1
+FROM ${BASE_IMAGE} AS build
+ENV PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_CACHE_DIR=1 PIP_NO_COMPILE=1
 
-# The demo video: Debian's opencv-doc ships OpenCV's vtest.avi. Only that file is unpacked from the package
-# (slim images exclude /usr/share/doc from installs, and the rest of the package is HTML documentation).
+# The demo video: Debian's opencv-doc ships OpenCV's vtest.avi; only that file is unpacked from the package.
+# binutils: strip, to drop the symbol tables of the wheels' shared libraries below.
 RUN set -eux; \
     apt-get update; \
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends binutils; \
     cd /tmp; \
     apt-get download opencv-doc; \
-    dpkg-deb --fsys-tarfile opencv-doc_*.deb | tar -x -C / ./usr/share/doc/opencv-doc/examples/data/vtest.avi; \
-    rm -f opencv-doc_*.deb; \
-    rm -rf /var/lib/apt/lists/*; \
-    test -s /usr/share/doc/opencv-doc/examples/data/vtest.avi
+    mkdir -p /opt/demo; \
+    dpkg-deb --fsys-tarfile opencv-doc_*.deb | tar -x -O ./usr/share/doc/opencv-doc/examples/data/vtest.avi \
+      > /opt/demo/vtest.avi; \
+    test -s /opt/demo/vtest.avi
 
-# torch first, from the CPU-only index, so the project's torch==2.13.0 pin is met without a CUDA build.
-RUN pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu
+# Dependencies first (their layer is reused while pyproject.toml, constraints.txt and these arguments are
+# unchanged; declared here, so that a change of source leaves the layers above cached).
+ARG PYTHON_INDEX=https://pypi.org/simple
+ARG TORCH_INDEX=https://download.pytorch.org/whl/cpu
+ARG FIND_LINKS=
+COPY pyproject.toml constraints.txt /src/
+RUN set -eu; \
+    python3 -m venv /opt/pdnav; \
+    python3 -c 'import tomllib; print("\n".join(tomllib.load(open("/src/pyproject.toml", "rb"))["project"]["dependencies"]))' \
+      > /tmp/requirements.txt; \
+    /opt/pdnav/bin/pip install -q --index-url "$PYTHON_INDEX" ${TORCH_INDEX:+--extra-index-url "$TORCH_INDEX"} \
+      ${FIND_LINKS:+--find-links "$FIND_LINKS"} -c /src/constraints.txt -r /tmp/requirements.txt
 
+COPY README.md /src/
+COPY pdnav /src/pdnav
+COPY pdnav_core /src/pdnav_core
+COPY services /src/services
+COPY deploy/warmup.py /tmp/warmup.py
+# The project (no dependencies: they are all in already, and `pip check` says so), then the slimming: no test
+# suites, C++ headers or test binaries of the wheels, no pip, no symbol tables in the four big libraries that
+# ship them (only these: strip breaks the libraries that auditwheel patched); byte code only for what the
+# services import (written by importing them), and the numba kernels compiled once here rather than in every
+# container (numba recompiles on a CPU of another kind).
+RUN set -eux; \
+    /opt/pdnav/bin/pip install -q --no-deps --no-build-isolation /src; \
+    /opt/pdnav/bin/pip check; \
+    sp=$(/opt/pdnav/bin/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])'); \
+    find "$sp" -depth -type d \( -name tests -o -name __pycache__ \) -exec rm -rf {} +; \
+    rm -rf "$sp/torch/include" "$sp/torch/test" "$sp/torch/share"; \
+    find "$sp/torch/bin" -type f ! -name torch_shm_manager -delete; \
+    strip --strip-unneeded "$sp/torch/lib/libtorch_cpu.so" "$sp/llvmlite/binding/libllvmlite.so" \
+      "$sp/zenoh/zenoh.abi3.so" "$sp/foxglove/_foxglove_py.abi3.so"; \
+    /opt/pdnav/bin/pip uninstall -q -y pip; \
+    cd /tmp; \
+    /opt/pdnav/bin/python /tmp/warmup.py; \
+    rm /tmp/warmup.py
+
+FROM ${BASE_IMAGE}
+ENV PATH=/opt/pdnav/bin:$PATH PYTHONUNBUFFERED=1
+COPY --from=build /opt/pdnav /opt/pdnav
+COPY --from=build /opt/demo/vtest.avi /usr/share/doc/opencv-doc/examples/data/vtest.avi
+# Commands run from /app, where the files docker-compose.yml names lie at their checkout paths.
 WORKDIR /app
-COPY . /app
-RUN pip install /app
-# Commands run from /app, so the demo's relative paths (pdnav_core/data/demo/..., deploy/zenoh/...) resolve
-# exactly as in a checkout.
-
+COPY deploy/zenoh /app/deploy/zenoh
+COPY deploy/zenoh_router.py /app/deploy/
+COPY pdnav_core/data /app/pdnav_core/data
 ENTRYPOINT ["pdnav"]
 CMD ["--help"]

@@ -4,13 +4,17 @@ It subscribes to the tracks and the plan, waits for a planner's liveliness token
 waits for a plan made for that goal.
 Prints one JSON line and exits 0 on success, 1 on timeout. See docs/WIRE_SCHEMA.md for the messages.
 
-    python examples/outside_client.py --connect tcp/127.0.0.1:7447 --goal 8,12
+    python examples/outside_client.py --connect tcp/127.0.0.1:7447 --goal 8,12 --site demo
+
+The site defaults to $PDNAV_SITE, else "default" (`pdnav run`); docker-compose.yml runs site "demo". On a timeout
+it names the sites whose planner it did find, so a wrong --site says so.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import threading
 import time
@@ -21,17 +25,17 @@ import zenoh
 SCHEMA_VERSION = 1
 
 
-def planner_alive(session: zenoh.Session, root: str) -> bool:
-    """Whether a planner instance holds its liveliness token (``<root>/alive/planner/<instance>``)."""
-    replies = session.liveliness().get(f"{root}/alive/planner/*", timeout=1.0)
-    return any(reply.ok is not None for reply in replies)
+def planner_sites(session: zenoh.Session, prefix: str) -> set[str]:
+    """The sites where a planner instance holds its liveliness token (``<prefix>/<site>/alive/planner/<id>``)."""
+    replies = session.liveliness().get(f"{prefix}/*/alive/planner/*", timeout=1.0)
+    return {str(reply.ok.key_expr).split("/")[1] for reply in replies if reply.ok is not None}
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     parser.add_argument("--connect", default="tcp/127.0.0.1:7447", help="router endpoint")
-    parser.add_argument("--site", default="default", help="pdnav site")
+    parser.add_argument("--site", default=os.environ.get("PDNAV_SITE", "default"), help="pdnav site")
     parser.add_argument("--prefix", default="pdnav", help="key prefix")
     parser.add_argument("--goal", default="8,12", help="goal x,y in metres, map frame")
     parser.add_argument("--timeout", type=float, default=30.0, help="seconds to wait")
@@ -82,7 +86,9 @@ def main() -> int:
         goal_pub = session.declare_publisher(f"{root}/robot/goal", congestion_control=zenoh.CongestionControl.BLOCK,
                                              reliability=zenoh.Reliability.RELIABLE)
         deadline = time.time() + args.timeout
-        while time.time() < deadline and not planner_alive(session, root):
+        sites: set[str] = set()
+        while time.time() < deadline and args.site not in sites:
+            sites = planner_sites(session, args.prefix)
             time.sleep(0.2)  # a goal sent before the planner subscribes would be missed
         goal_pub.put(msgpack.packb({"v": SCHEMA_VERSION, "type": "goal", "stamp": time.time(), "x": gx, "y": gy}))
         while time.time() < deadline and seen["plan_for_goal"] is None:
@@ -93,6 +99,9 @@ def main() -> int:
         result = {"tracks_messages": seen["tracks"], "track_ids": len(seen["track_ids"]), "plans": seen["plans"],
                   "plan_for_goal": seen["plan_for_goal"], "bad_messages": seen["bad"]}
     print(json.dumps(result))
+    if args.site not in sites:
+        print(f"outside_client: no planner on site {args.site!r}; planners found on: {sorted(sites) or 'none'}",
+              file=sys.stderr)
     return 0 if result["plan_for_goal"] is not None and result["tracks_messages"] else 1
 
 

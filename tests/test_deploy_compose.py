@@ -1,7 +1,7 @@
 """docker-compose.yml and deploy/Dockerfile, without a Docker engine.
 
-The structure is checked (pinned router image matching the installed Zenoh, one container per service built
-from deploy/Dockerfile, each a client of the router), then the compose file is *run*: every service's command,
+The structure is checked (one image built once from deploy/Dockerfile for the router and every service, each
+service a client of the router), then the compose file is *run*: every service's command,
 with its arguments and environment exactly as written, becomes a local process (``pdnav`` is the image's
 entrypoint); the router container becomes a router opened here from the same config file, and the ``zenoh``
 hostname becomes 127.0.0.1. The proposal stage runs as two replicas, as ``docker compose up --scale proposal=2``
@@ -19,7 +19,6 @@ import sys
 import threading
 import time
 from collections import Counter
-from importlib.metadata import version
 from pathlib import Path
 
 import json5
@@ -41,7 +40,12 @@ class _StrictLoader(yaml.SafeLoader):
         return super().construct_mapping(node, deep=deep)
 
 
-COMPOSE = yaml.load((REPO / "docker-compose.yml").read_text(), Loader=_StrictLoader)
+def _interpolate(text: str) -> str:
+    """Compose's ``${VAR:-default}`` / ``${VAR-default}`` with every variable unset: the defaults a user gets."""
+    return re.sub(r"\$\{\w+:?-([^}]*)\}", r"\1", text)
+
+
+COMPOSE = yaml.load(_interpolate((REPO / "docker-compose.yml").read_text()), Loader=_StrictLoader)
 SERVICES = ("ingest", "proposal", "verifier", "tracker", "planner", "viewer")
 ROUTER_HOST = "zenoh"
 SCALE = {"proposal": 2}
@@ -49,23 +53,21 @@ SCALE = {"proposal": 2}
 
 
 def router_config_path() -> Path:
-    """The host file mounted as the router container's -c config."""
+    """The router's config: the router runs from /app in the image, where deploy/ lies as in the checkout."""
+    (config,) = COMPOSE["services"][ROUTER_HOST]["command"]
+    return REPO / config
+
+
+def test_router_is_the_projects_router_from_the_services_image():
+    """The router is deploy/zenoh_router.py in the image every service runs, so it speaks the services' Zenoh;
+    that one service builds the image, so one `docker compose build` builds it once."""
     router = COMPOSE["services"][ROUTER_HOST]
-    cfg_in_container = router["command"][router["command"].index("-c") + 1]
-    for volume in router["volumes"]:
-        host, container = volume.split(":")[:2]
-        if container == cfg_in_container:
-            return (REPO / host).resolve()
-    raise AssertionError(f"no volume provides {cfg_in_container}")
-
-
-def test_router_image_is_pinned_to_the_installed_zenoh():
-    image = COMPOSE["services"][ROUTER_HOST]["image"]
-    match = re.fullmatch(r"eclipse/zenoh:(\d+)\.(\d+)\.(\d+)", image)
-    assert match, f"router image must be eclipse/zenoh pinned to a full 1.x.y tag, got {image}"
-    assert match.group(1) == "1"
-    installed = version("eclipse-zenoh").split(".")[:3]
-    assert list(match.groups()) == installed, f"{image} vs eclipse-zenoh {version('eclipse-zenoh')}"
+    assert router["entrypoint"] == ["python", "deploy/zenoh_router.py"]
+    assert router["build"]["context"] == "."
+    assert (REPO / router["build"]["dockerfile"]) == REPO / "deploy" / "Dockerfile"
+    assert router["image"] == "pdnav:latest"
+    builders = [name for name, svc in COMPOSE["services"].items() if "build" in svc]
+    assert builders == [ROUTER_HOST], f"the image would be built by each of {builders}"
 
 
 def test_router_config_is_a_router_listening_on_7447():
@@ -89,10 +91,9 @@ def test_published_ports_are_on_the_host_loopback_only(name):
 
 
 @pytest.mark.parametrize("name", SERVICES)
-def test_service_is_built_from_the_deploy_dockerfile_and_connects_to_the_router(name):
+def test_service_runs_the_router_image_and_connects_to_the_router(name):
     svc = COMPOSE["services"][name]
-    assert svc["build"]["context"] == "."
-    assert (REPO / svc["build"]["dockerfile"]) == REPO / "deploy" / "Dockerfile"
+    assert svc["image"] == COMPOSE["services"][ROUTER_HOST]["image"] and "build" not in svc
     assert ROUTER_HOST in svc["depends_on"]
     assert svc["command"][:2] == ["serve", name]
     env = svc["environment"]
@@ -105,13 +106,33 @@ def test_service_is_built_from_the_deploy_dockerfile_and_connects_to_the_router(
         assert svc["command"][svc["command"].index("--workers") + 1] == "auto"
 
 
-def test_dockerfile_base_torch_and_entrypoint():
+def test_dockerfile_base_sources_and_entrypoint():
+    """Base image and package sources are build arguments defaulting to an ordinary Docker host's; the versions
+    come from constraints.txt, whose torch pin is the CPU build (no index can then hand pip a CUDA torch)."""
     text = (REPO / "deploy" / "Dockerfile").read_text()
-    assert re.search(r"^FROM python:3\.11-slim\s*$", text, re.M)
-    assert "pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu" in text
+    assert re.search(r"^ARG BASE_IMAGE=python:3\.11-slim$", text, re.M)
+    assert len(re.findall(r"^FROM \$\{BASE_IMAGE\}", text, re.M)) == 2  # build stage, then a clean runtime stage
+    assert re.search(r"^ARG PYTHON_INDEX=https://pypi\.org/simple$", text, re.M)
+    assert re.search(r"^ARG TORCH_INDEX=https://download\.pytorch\.org/whl/cpu$", text, re.M)
+    assert re.search(r"^ARG FIND_LINKS=$", text, re.M)
+    assert "-c /src/constraints.txt" in text
+    assert "torch==2.13.0+cpu" in (REPO / "constraints.txt").read_text().splitlines()
     assert re.search(r'^ENTRYPOINT \["pdnav"\]\s*$', text, re.M)
-    # torch is installed before the project, so the project's own torch pin never pulls a CUDA build
-    assert text.index("torch==2.13.0") < text.index("pip install /app")
+
+
+def test_build_context_holds_only_what_the_dockerfile_copies():
+    """The root .dockerignore (read by the legacy builder and BuildKit alike) lets in only the COPY sources."""
+    ignore = [line for line in (REPO / ".dockerignore").read_text().splitlines() if line and line[0] != "#"]
+    assert ignore[0] == "*"
+    allowed = {line[1:] for line in ignore if line.startswith("!")}
+    text = (REPO / "deploy" / "Dockerfile").read_text()
+    sources = {src for line in re.findall(r"^COPY (?!--from)(.+)$", text, re.M) for src in line.split()[:-1]}
+    def under(path: str, folders: set[str]) -> bool:
+        return any(path == f or path.startswith(f + "/") for f in folders)
+
+    assert all(under(src, allowed) for src in sources), f"COPY sources {sorted(sources)} left out: {sorted(allowed)}"
+    assert all(under(src, sources) for src in allowed), f"let in but never copied: {sorted(allowed - sources)}"
+    assert not (REPO / "deploy" / "Dockerfile.dockerignore").exists(), "BuildKit would read it instead"
 
 
 def _local_command(command: list[str], ports: dict[str, int]) -> list[str]:

@@ -1,0 +1,28 @@
+"""Run once while building deploy/Dockerfile: import what the services import (so their byte code is written
+into the image, and only theirs) and compile the ACF detector's numba kernels into numba's cache, so that no
+container spends its first seconds on either. Numba recompiles by itself on a CPU of another kind."""
+
+from __future__ import annotations
+
+import foxglove  # noqa: F401  (pdnav serve foxglove)
+import numpy as np
+import onnxruntime  # noqa: F401  (the verifier's int8 backend, imported when chosen)
+
+import pdnav.cli.main  # noqa: F401  (the entry point, and through it every `pdnav serve` service module)
+import services.ingest  # noqa: F401
+import services.planner  # noqa: F401
+import services.tracker  # noqa: F401
+import services.verifier  # noqa: F401
+import services.viewer  # noqa: F401
+import pdnav_core.verifier.runtime  # noqa: F401  (torch)
+from pdnav_core.acf import load_detector
+from services.proposal import WARMUP_IMAGE
+
+
+def main() -> None:
+    boxes = load_detector("default").detect(WARMUP_IMAGE)
+    assert isinstance(boxes, np.ndarray) and boxes.shape[1:] == (5,), boxes.shape
+
+
+if __name__ == "__main__":
+    main()
