@@ -38,6 +38,9 @@ from pdnav_core.tracking.presets import MOT_COAST, MOT_MIN_SCORE, mot_world_para
 WORLD_MATCH_M = 1.0
 LAGS = (1, 5, 10, 25, 50)
 FOOT_ROW_SCALES = (1.0, 0.75, 0.5, 0.25, 0.0)
+CUE_RULES = {"as shipped": {}, "no occlusion rule": {"occlusion_px": 1e9},
+             "no occlusion or border rule": {"occlusion_px": 1e9, "border_px": -1e9}}
+"""Variants of the foot+height measurement's per-box cue rules (HeightPrior fields) scored at the preset."""
 SWEEP = {"measurement": ("foot", "foot_height"), "height_frac": (0.04, 0.06, 0.08, 0.10),
          "accel_std": (0.5, 1.0, 2.0), "max_position_std": (3.0, 5.0)}
 
@@ -206,6 +209,13 @@ def main(argv: list[str] | None = None) -> int:
         "detector_boxes": detector_box_errors(g, d),
         "foot_point_floor_error": floor_errors(cal, g, d),
         "foot_height_floor_error": foot_height_vs_foot(cal, g, d, mot_world_params(measurement="foot_height")),
+        "world_tracking_of_the_ground_truth_boxes": score(
+            {int(f): np.column_stack([gt[gt[:, 0] == f, 2:6], np.full((gt[:, 0] == f).sum(), 100.0)])
+             for f in np.unique(gt[:, 0])}, cals, gt_path, n_frames, preset, fps),
+        "foot_height_cue_rules": {
+            name: score(dets, cals, gt_path, n_frames, dataclasses.replace(
+                mot_world_params(measurement="foot_height"), height_prior=dataclasses.replace(
+                    preset.height_prior, **rules)), fps) for name, rules in CUE_RULES.items()},
         "world_tracking_with_scaled_foot_row_error": {
             str(s): score(scaled_foot_rows(dets, gt, s), cals, gt_path, n_frames, preset, fps) for s in FOOT_ROW_SCALES},
     }
