@@ -9,11 +9,12 @@ here): 30, chosen on these same sequences with the project's own detections (ACF
 TUD-Campus MOTA falls steeply. The sweeps, with the commands that repeat them: ``results/tracker_presets.json``.
 
 World frame (``mot_world_params``): chosen on TUD-Stadtmitte with the project's own detections and the shipped
-calibration, over the foot-row noise ``FloorNoise.height_frac`` {0.04, 0.06, 0.08, 0.10}, ``max_position_std``
-{1.5, 3, 5} m, ``accel_std`` {0.5, 1} m/s² and both floor measurements; the sweep is in
-``results/tracker_world_presets.json``. A larger foot-row noise needs a larger ``max_position_std``, or tracks
-of people 20-30 m away are deleted as soon as they are born. The ``foot`` measurement is kept: on this camera
-(1.56 m up, at head height) the head row carries no range, and ``foot_height`` scored lower at every setting.
+calibration by ``scripts/world_tracking_study.py``, over the foot-row noise ``FloorNoise.height_frac``, ``accel_std``,
+``max_position_std`` and both floor measurements (``results/tracker_world_presets.json``). The chosen foot-row noise
+is twice the per-frame error of the detector's foot row measured there (``results/world_tracking_diagnosis.json``):
+those errors last for seconds, and a filter that takes them as white noise must weigh each frame less. A larger
+foot-row noise needs a larger ``max_position_std``, or tracks of people 20-30 m away are deleted as soon as they are
+born. The ``foot`` measurement is kept: that camera is at head height, where the head row carries no range.
 """
 
 from __future__ import annotations
