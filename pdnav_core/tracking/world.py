@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
+from filterpy.kalman import KalmanFilter
 
 from pdnav_core.geometry.calibration import Calibration
 from pdnav_core.geometry.floor import floor_to_image, project_boxes
@@ -110,7 +111,7 @@ class _FloorTrackSet(TrackSet):
         else:
             self._store(tracks, *update_many(x, p, z[det], r[det]))
 
-    def new_filter(self, j: int, z: np.ndarray, r: np.ndarray):
+    def new_filter(self, j: int, z: np.ndarray, r: np.ndarray) -> KalmanFilter:
         """At rest; with the height state, the box's (x, y, H) under the height prior."""
         if not self.with_height:
             return super().new_filter(j, z, r)
