@@ -214,7 +214,8 @@ class Ros2Messages:
 
 
 # ------------------------------------------------------------------------------------------------ export
-def export_ros2(source: str | Path, out: str | Path, calibrations: Mapping[str, Calibration] | None = None) -> dict[str, int]:
+def export_ros2(source: str | Path, out: str | Path,
+                calibrations: Mapping[str, Calibration] | None = None) -> dict[str, int]:
     """Write pdnav recording ``source`` as the ROS 2 bag folder ``out`` (which must not exist); returns the
     messages written per topic. ``calibrations`` (a calibration file's) win over the recording's ``cam/*/info``.
     The source is read through once first, so a damaged one fails (RecordingError) before anything is written."""

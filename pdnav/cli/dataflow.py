@@ -82,6 +82,8 @@ def _bench(args: argparse.Namespace) -> int:
     import time
     from pathlib import Path
 
+    import numpy as np
+
     from services.common import free_port
     from pdnav.pipeline import DEMO_DIR, PipelineSpec, run_pipeline
 
@@ -121,11 +123,11 @@ def _bench(args: argparse.Namespace) -> int:
     if "K1" in results and "K2" in results and results["K1"]["fps"]:
         line["fps_ratio_K2_over_K1"] = round(results["K2"]["fps"] / results["K1"]["fps"], 3)
     for k in args.proposal_workers:
-        for observer in observers[1:]:  # each round's pair ran back to back: the mean of their ratios
+        for observer in observers[1:]:  # each round's pair ran back to back: the median of their ratios
             ratios = [results[f"K{k}_{observer}{rnd}"]["fps"] / results[f"K{k}{rnd}"]["fps"] for rnd in rounds
                       if results[f"K{k}{rnd}"]["fps"]]
             if ratios:
-                line[f"fps_ratio_{observer}_over_none_K{k}"] = round(sum(ratios) / len(ratios), 3)
+                line[f"fps_ratio_{observer}_over_none_K{k}"] = round(float(np.median(ratios)), 3)
             if len(ratios) > 1:
                 line[f"fps_ratio_{observer}_over_none_K{k}_rounds"] = [round(r, 3) for r in ratios]
     print(json.dumps(line))
@@ -219,7 +221,8 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
     b.add_argument("--duration", type=float, default=20.0, help="measured seconds per K")
     b.add_argument("--rounds", type=int, default=1,
                    help="run every K and observer this many times, interleaved, so that a slow spell of a shared "
-                        "machine hits both sides of a ratio alike; ratios are the mean over the rounds")
+                        "machine hits both sides of a ratio alike; a ratio is the median over the rounds of each "
+                        "back-to-back pair's")
     b.add_argument("--warmup", type=float, default=3.0, help="seconds ignored at the start")
     b.add_argument("--max-in-flight", type=int, default=0, metavar="N",
                    help="frames in flight: ingest publishes frame s once tracks of s-N arrived; 0 = K+1")

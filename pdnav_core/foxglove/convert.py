@@ -42,6 +42,8 @@ PIXEL_SHIFT = -0.5
 OPENCV_TO_FOXGLOVE = 0.5
 """From OpenCV pixel coordinates (the top-left pixel's centre at 0) to Foxglove's."""
 PERSON_ENTITY = "person/"
+MIN_ARROW_SPEED = 0.05
+"""m/s below which a person gets no velocity arrow (standing still, up to the tracker's noise)."""
 
 _PALETTE = np.array([[0.90, 0.30, 0.24], [0.20, 0.60, 0.86], [0.18, 0.80, 0.44], [0.95, 0.61, 0.07],
                      [0.61, 0.35, 0.71], [0.10, 0.74, 0.61], [0.91, 0.49, 0.13], [0.93, 0.44, 0.71]])
@@ -150,8 +152,9 @@ def person_entity(track: Any, t: Timestamp) -> SceneEntity:
     the velocity (1 s of motion long), the 2-sigma covariance ellipse on the floor and the id above the head."""
     color = track_color(track.id)
     speed = math.hypot(track.vx, track.vy)
-    arrows = [ArrowPrimitive(pose=_pose(track.x, track.y, 1.0, math.atan2(track.vy, track.vx)), shaft_length=speed,
-                             shaft_diameter=0.05, head_length=0.15, head_diameter=0.15, color=color)] if speed > 0.05 else []
+    heading = _pose(track.x, track.y, 1.0, math.atan2(track.vy, track.vx))
+    arrows = [ArrowPrimitive(pose=heading, shaft_length=speed, shaft_diameter=0.05, head_length=0.15,
+                             head_diameter=0.15, color=color)] if speed > MIN_ARROW_SPEED else []
     return SceneEntity(
         timestamp=t, frame_id=WORLD_FRAME, id=f"{PERSON_ENTITY}{track.id}",
         metadata=[KeyValuePair(key="id", value=str(track.id)), KeyValuePair(key="vx", value=f"{track.vx:.3f}"),
@@ -216,8 +219,8 @@ def robot_transform(pose: RobotPose) -> FrameTransform:
 def camera_transform(camera: str, cal: Calibration, seconds: float) -> FrameTransform:
     """The camera's optical frame under ``map`` (static mount) or ``base_link`` (robot mount), from its calibration."""
     tx, ty, tz = (float(v) for v in cal.pose.translation)
-    return FrameTransform(timestamp=stamp(seconds), parent_frame_id=WORLD_FRAME if cal.mount == "static" else ROBOT_FRAME,
-                          child_frame_id=camera, translation=Vector3(x=tx, y=ty, z=tz),
+    parent = WORLD_FRAME if cal.mount == "static" else ROBOT_FRAME
+    return FrameTransform(timestamp=stamp(seconds), parent_frame_id=parent, child_frame_id=camera, translation=Vector3(x=tx, y=ty, z=tz),
                           rotation=_quaternion(cal.pose.rotation))
 
 
