@@ -90,7 +90,7 @@ def test_evasion_stays_out_of_walls():
         v, w, mode = layer.command(pose, 0.0, 0.0, [Person(9.0 - 1.3 * k * DT, 0.8, -1.3, 0.0, id=1)], k * DT)
         pose = pose + np.array([v * math.cos(pose[2]) * DT, v * math.sin(pose[2]) * DT, w * DT])
         assert not layer.blocked[grid.world_to_cell(pose[0], pose[1])]
-    assert pose[1] < 0.5  # it moved out of the centre line
+    assert abs(pose[1] - 0.8) > 0.3  # it moved out of the centre line
 
 
 def test_dropped_track_is_coasted_then_forgotten():

@@ -15,9 +15,10 @@ walk on at their tracked velocity, their track first brought forward by its age 
    clear for ``stop_horizon_s``;
 2. **stop** (turning in place is allowed) when standing still stays clear for ``evade_horizon_s``;
 3. **evade**: someone would walk into the stopped robot (a person who does not yield), so it picks, from a
-   window of speeds (backwards included) and turn rates, the command that keeps the most clearance over
-   ``evade_horizon_s`` without entering the inflated static map: the most slack (up to ``evade_buffer_m``), less
-   ``evade_nearness`` times the distance ``|dv| + 0.3 |dw|`` from the follower's command.
+   window of speeds (backwards included) and turn rates, each driven for ``evade_move_s`` and then standing
+   (get out of the way, then wait), the command that keeps the most clearance over ``evade_horizon_s`` without entering the inflated static map: the most slack (up to ``evade_buffer_m``), less
+   ``evade_nearness`` times the distance ``|dv| + 0.3 |dw|`` from the follower's command (from the last evasive
+   command while evading, so that it does not chatter between sides).
 
 Tracks that disappear (tracker drop-outs) are remembered for ``memory_s`` and coasted at their last velocity.
 """
@@ -48,6 +49,7 @@ class SafetyParams:
     evade_horizon_s: float = 3.0  #: a stopped robot evades a person predicted to reach it within this [s]
     reverse_speed: float = 0.3  #: fastest backwards speed when evading [m/s]
     evade_speed: float = 1.0  #: fastest forward speed when evading (at most the robot's) [m/s]
+    evade_move_s: float = 1.0  #: an evasive command is rolled out for this long, then the robot stands [s]
     speed_steps: int = 6  #: slow-down shares and evasion speeds tried
     turn_steps: int = 7  #: evasion turn rates tried, from -max to +max
     evade_buffer_m: float = 0.3  #: evading, extra slack up to this is worth more than staying near the follower [m]
@@ -60,7 +62,7 @@ class SafetyParams:
         checks = {
             "body_m": self.body_m >= 0, "margin_m": self.margin_m >= 0, "margin_growth": self.margin_growth >= 0,
             "stop_horizon_s": self.stop_horizon_s > 0, "evade_horizon_s": self.evade_horizon_s > 0,
-            "reverse_speed": self.reverse_speed >= 0, "evade_speed": self.evade_speed > 0, "speed_steps": self.speed_steps >= 2,
+            "reverse_speed": self.reverse_speed >= 0, "evade_speed": self.evade_speed > 0, "evade_move_s": self.evade_move_s > 0, "speed_steps": self.speed_steps >= 2,
             "turn_steps": self.turn_steps >= 2, "memory_s": self.memory_s >= 0, "dt": self.dt > 0,
             "evade_buffer_m": self.evade_buffer_m >= 0, "evade_nearness": self.evade_nearness >= 0,
         }
@@ -69,10 +71,11 @@ class SafetyParams:
                 raise ConfigError(f"safety parameter {name}={getattr(self, name)!r} is out of range")
 
 
-def rollout(pose: np.ndarray, commands: np.ndarray, steps: int, dt: float) -> np.ndarray:
-    """(C, steps, 2) positions after 1..steps Euler steps of each command (C, 2) = (v, w) from ``pose``."""
+def rollout(pose: np.ndarray, commands: np.ndarray, steps: int, dt: float, moving: int | None = None) -> np.ndarray:
+    """(C, steps, 2) positions after 1..steps Euler steps of each command (C, 2) = (v, w) from ``pose``; with
+    ``moving``, the robot stands still after that many steps."""
     theta = pose[2] + commands[:, 1:2] * dt * np.arange(steps)[None, :]  # heading at the start of each step
-    v = commands[:, :1] * dt
+    v = commands[:, :1] * dt * (np.arange(steps)[None, :] < (steps if moving is None else moving))
     x = pose[0] + np.cumsum(v * np.cos(theta), axis=1)
     y = pose[1] + np.cumsum(v * np.sin(theta), axis=1)
     return np.stack([x, y], axis=2)
@@ -96,6 +99,7 @@ class SafetyLayer:
         self._window = np.stack(np.meshgrid(speeds, turns, indexing="ij"), axis=-1).reshape(-1, 2)
         self._shares = np.linspace(1.0, 0.0, p.speed_steps)[:-1]
         self._seen: dict[int, tuple[float, Person]] = {}
+        self._last: tuple[float, float, Mode] = (0.0, 0.0, "follow")
 
     def people_now(self, people: list[Person], now: float, age_s: float) -> np.ndarray:
         """(n, 4) x, y, vx, vy of the tracks (``age_s`` old) brought forward to ``now``, plus remembered tracks
@@ -115,23 +119,25 @@ class SafetyLayer:
         out = np.array([(q.x + q.vx * a, q.y + q.vy * a, q.vx, q.vy) for q, a in rows], dtype=float)
         return out.reshape(-1, 4)
 
-    def _slack(self, pose: np.ndarray, commands: np.ndarray, people: np.ndarray, horizon_s: float) -> np.ndarray:
-        """Per command, the smallest clearance beyond the required one over ``horizon_s`` (< 0: too close)."""
+    def _slack(self, pose: np.ndarray, commands: np.ndarray, people: np.ndarray, horizon_s: float,
+               moving: int | None = None) -> np.ndarray:
+        """Per command (driven for ``moving`` steps, then standing), the smallest clearance beyond the required
+        one over ``horizon_s`` (< 0: too close)."""
         p = self.params
         steps = max(int(round(horizon_s / p.dt)), 1)
         t = p.dt * np.arange(1, steps + 1)
-        robot = rollout(pose, commands, steps, p.dt)  # (C, K, 2)
+        robot = rollout(pose, commands, steps, p.dt, moving)  # (C, K, 2)
         if not len(people):
             return np.full(len(commands), np.inf)
         future = people[None, :, :2] + t[:, None, None] * people[None, :, 2:4]  # (1, K, n, 2)
         clear = np.linalg.norm(robot[:, :, None, :] - future, axis=3) - p.body_m  # (C, K, n)
         return (clear.min(axis=2) - (p.margin_m + p.margin_growth * t)[None]).min(axis=1)
 
-    def _enters_map(self, pose: np.ndarray, commands: np.ndarray, horizon_s: float) -> np.ndarray:
+    def _enters_map(self, pose: np.ndarray, commands: np.ndarray, horizon_s: float, moving: int) -> np.ndarray:
         """Per command, whether its roll-out leaves the map or enters the inflated static map (the truly
         occupied cells only, when the robot already stands in the inflated band)."""
         steps = max(int(round(horizon_s / self.params.dt)), 1)
-        pts = rollout(pose, commands, steps, self.params.dt).reshape(-1, 2)
+        pts = rollout(pose, commands, steps, self.params.dt, moving).reshape(-1, 2)
         res, (ox, oy) = self.grid.resolution, self.grid.origin
         ix = np.floor((pts[:, 0] - ox) / res).astype(int)
         iy = np.floor((pts[:, 1] - oy) / res).astype(int)
@@ -148,9 +154,13 @@ class SafetyLayer:
         """The safe ``(v, w)`` for the follower's ``(v, w)`` at ``pose`` (x, y, theta), and what was done.
 
         ``people`` are the current tracks, ``age_s`` old at time ``now`` [s]."""
+        self._last = self._command(np.asarray(pose, dtype=float), v, w, people, now, age_s)
+        return self._last
+
+    def _command(self, pose: np.ndarray, v: float, w: float, people: list[Person], now: float,
+                 age_s: float) -> tuple[float, float, Mode]:
         p = self.params
         crowd = self.people_now(people, now, age_s)
-        pose = np.asarray(pose, dtype=float)
         if abs(v) > 1e-9:
             nominal = np.stack([self._shares * v, self._shares * w], axis=1)
             ok = np.flatnonzero(self._slack(pose, nominal, crowd, p.stop_horizon_s) >= 0)
@@ -161,8 +171,10 @@ class SafetyLayer:
         if self._slack(pose, stop, crowd, p.evade_horizon_s)[0] >= 0:
             return 0.0, float(w), "stop"
         window = np.vstack([self._window, [[v, w]], stop])
-        slack = self._slack(pose, window, crowd, p.evade_horizon_s)
-        slack[self._enters_map(pose, window, p.evade_horizon_s)] = -np.inf
-        near = np.abs(window[:, 0] - v) + 0.3 * np.abs(window[:, 1] - w)
+        moving = max(int(round(p.evade_move_s / p.dt)), 1)
+        slack = self._slack(pose, window, crowd, p.evade_horizon_s, moving)
+        slack[self._enters_map(pose, window, p.evade_horizon_s, moving)] = -np.inf
+        ref_v, ref_w = (self._last[0], self._last[1]) if self._last[2] == "evade" else (v, w)  # no chattering
+        near = np.abs(window[:, 0] - ref_v) + 0.3 * np.abs(window[:, 1] - ref_w)
         k = int(np.argmax(np.minimum(slack, p.evade_buffer_m) - p.evade_nearness * near))
         return float(window[k, 0]), float(window[k, 1]), "evade"
