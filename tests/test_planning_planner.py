@@ -69,6 +69,16 @@ def test_passing_cost_is_on_the_right() -> None:
     assert right > left > 0.0
 
 
+def test_passing_cost_tapers_to_nothing_at_its_reach() -> None:
+    """To the right of a walker the passing cost falls with the taper and is gone at ``passing_reach``."""
+    params = SocialParams(amplitude=0.0, horizon_s=0.0, passing_reach=3.0)
+    walker = Person(2.0, 5.0, 0.0, 1.0)  # walking +y: the right is +x
+    near, mid, beyond = _cost_at(params, walker, [(3.025, 5.025), (4.525, 5.025), (5.225, 5.025)])  # centres
+    assert near > mid > 0.0 and beyond == 0.0
+    g = math.exp(-(2.525**2) / (2 * params.passing_sigma**2))
+    assert mid == pytest.approx(params.passing_amplitude * g * (1 - (2.525 / 3.0) ** 2), rel=1e-3)
+
+
 def test_prediction_extends_cost_along_the_velocity() -> None:
     params = SocialParams(passing_amplitude=0.0)
     still = _cost_at(params, Person(3.0, 5.0, 0.0, 0.0), [(6.0, 5.0)])[0]
