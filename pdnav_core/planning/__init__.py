@@ -22,7 +22,8 @@ Public API (all units metres, seconds, radians; world frame)::
 ``plan`` raises :class:`~pdnav_core.errors.InputError` for a start/goal that is not finite, is off the map or is
 in a static obstacle (the goal also within the robot radius of one); everything else is a status. Replanning to
 the same goal reuses the static cost-to-go computed for the first plan to it. Modules: ``grid`` (map), ``social``
-(personal space, passing side, prediction), ``astar`` (numba search), ``planner``, ``replan``, ``sim`` and
+(personal space, passing side, prediction), ``astar`` (numba search), ``planner``, ``replan``, ``safety`` (the
+speed-and-separation layer between a path follower and the wheels), ``sim`` and
 ``scenarios`` (closed-loop simulator behind ``pdnav sim``); ``pdnav bench planner`` is :mod:`pdnav_core.bench.planner`.
 """
 
