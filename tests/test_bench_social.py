@@ -37,11 +37,21 @@ def test_known_collision_non_yielding_person_in_a_narrow_corridor():
     assert aggregate([e])["collisions"] == 1
 
 
+def _closest_to_standing_robot(non_yielding: bool) -> float:
+    """Closest centre distance of a walker heading straight at a robot standing in a 4 m wide room."""
+    sc = _scene((10.0, 4.0), (3.0, 2.0, 0.0), (9.0, 2.0), [[6.0, 2.0, -1.2, 0.0]], [[(0.3, 2.0)]], [non_yielding])
+    crowd, closest = Crowd(sc, 0.1), math.inf
+    for _ in range(60):
+        crowd.step(np.array(sc.start), np.zeros(2))
+        closest = min(closest, float(np.hypot(*(crowd.positions()[0, :2] - sc.start[:2]))))
+    return closest
+
+
 def test_yielding_person_reacts_to_the_robot():
-    """The same person, yielding, is pushed back by the robot's social force: the clearance is larger."""
-    hard = run_episode(_narrow(True), "pdnav_perfect", 0)
-    soft = run_episode(_narrow(False), "pdnav_perfect", 0)
-    assert soft.min_distance > hard.min_distance
+    """A yielding walker steps round a standing robot, a non-yielding one walks through it. Even the yielding
+    one passes closer than contact (0.55 m): pysocialforce's pedestrians have no body."""
+    hard, soft = _closest_to_standing_robot(True), _closest_to_standing_robot(False)
+    assert hard < 0.1 and 0.3 < soft < 0.55
 
 
 def test_known_clean_pass_person_far_from_the_path():
