@@ -16,16 +16,16 @@ walk on at their tracked velocity, their track first brought forward by its age 
 2. **stop** (turning in place is allowed) when standing still stays clear for ``evade_horizon_s``;
 3. **evade**: someone would walk into the stopped robot (a person who does not yield), so it picks, from a
    window of speeds (backwards included) and turn rates, each driven for ``evade_move_s`` and then standing
-   (get out of the way, then wait), the command that keeps the most clearance over ``evade_horizon_s`` without entering the inflated static map: the most slack (up to ``evade_buffer_m``), less
-   ``evade_nearness`` times the distance ``|dv| + 0.3 |dw|`` from the follower's command (from the last evasive
-   command while evading, so that it does not chatter between sides).
+   (get out of the way, then wait), the command with the most slack over ``evade_horizon_s`` (counted up to
+   ``evade_buffer_m``) that does not enter the inflated static map, less ``evade_nearness`` times its distance
+   ``|dv| + 0.3 |dw|`` from the follower's command (from the last evasive command while evading, so that it does
+   not chatter between sides).
 
 Tracks that disappear (tracker drop-outs) are remembered for ``memory_s`` and coasted at their last velocity.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -62,7 +62,8 @@ class SafetyParams:
         checks = {
             "body_m": self.body_m >= 0, "margin_m": self.margin_m >= 0, "margin_growth": self.margin_growth >= 0,
             "stop_horizon_s": self.stop_horizon_s > 0, "evade_horizon_s": self.evade_horizon_s > 0,
-            "reverse_speed": self.reverse_speed >= 0, "evade_speed": self.evade_speed > 0, "evade_move_s": self.evade_move_s > 0, "speed_steps": self.speed_steps >= 2,
+            "reverse_speed": self.reverse_speed >= 0, "evade_speed": self.evade_speed > 0,
+            "evade_move_s": self.evade_move_s > 0, "speed_steps": self.speed_steps >= 2,
             "turn_steps": self.turn_steps >= 2, "memory_s": self.memory_s >= 0, "dt": self.dt > 0,
             "evade_buffer_m": self.evade_buffer_m >= 0, "evade_nearness": self.evade_nearness >= 0,
         }
@@ -91,7 +92,7 @@ class SafetyLayer:
         if not (max_speed > 0 and max_turn_rate > 0 and robot_radius >= 0):
             raise ConfigError(f"safety layer needs max_speed, max_turn_rate > 0 and robot_radius >= 0, got "
                               f"{max_speed}, {max_turn_rate}, {robot_radius}")
-        self.grid, self.max_speed, self.max_turn_rate = grid, max_speed, max_turn_rate
+        self.grid = grid
         self.blocked = grid.inflated(robot_radius)
         p = self.params
         speeds = np.linspace(-p.reverse_speed, min(p.evade_speed, max_speed), p.speed_steps)

@@ -92,7 +92,8 @@ class SocialParams:
             "amplitude": self.amplitude >= 0, "passing_amplitude": self.passing_amplitude >= 0,
             "sigma_min": self.sigma_min > 0, "sigma_max": self.sigma_max >= self.sigma_min,
             "side_ratio": self.side_ratio > 0, "rear_ratio": self.rear_ratio > 0,
-            "passing_sigma": self.passing_sigma > 0, "passing_reach": self.passing_reach > 0, "body_radius": self.body_radius >= 0,
+            "passing_sigma": self.passing_sigma > 0, "passing_reach": self.passing_reach > 0,
+            "body_radius": self.body_radius >= 0,
             "horizon_s": self.horizon_s >= 0, "horizon_min_weight": 0 <= self.horizon_min_weight <= 1,
             "cutoff": self.cutoff > 0, "robot_speed": self.robot_speed >= 0, "time_window_s": self.time_window_s >= 0,
             "standing_speed": self.standing_speed > 0, "max_speed": self.max_speed >= self.standing_speed,
@@ -128,7 +129,8 @@ def _stamp_person(
     """Max-combine one person's personal-space and passing cost into ``social`` (rows y, cols x).
 
     ``person`` = (px, py, cos_h, sin_h), ``sigmas`` = (front, rear, side, passing), ``amps`` = (personal, passing,
-    cutoff, passing reach), ``timing`` = (segment length, horizon, min weight, time window, robot x, robot y, 1/robot speed or 0),
+    cutoff, passing reach), ``timing`` = (segment length, horizon, min weight, time window, robot x, robot y,
+    1/robot speed or 0),
     ``box`` = (u_lo, u_hi, w_lo, w_hi) the person-frame rectangle outside which the cost is below the cutoff.
     The Gaussian slides along the predicted segment ``[0, length]``; with ``1/robot speed > 0`` only the part the
     person walks within ``time_window`` of the robot's straight-line arrival time at the cell counts.
