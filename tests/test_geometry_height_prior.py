@@ -176,3 +176,20 @@ def test_world_tracker_with_foot_height_tracks_a_walker_from_a_low_camera():
     assert np.median(errs) < 0.3
     with pytest.raises(Exception, match="measurement"):
         WorldTrackerParams(measurement="head")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("cam_height,target", [(8.0, (0.0, 5.0, 0.0)), (1.5, (0.0, 10.0, 1.2)), (0.6, (0.0, 8.0, 0.9))])
+def test_default_iterations_reach_the_minimum(cam_height, target):
+    """The shipped iteration count converges from the start (a camera looking down steeply included, where the
+    box-height range of a level camera is far off): more iterations change no fit."""
+    cam = CameraModel(fx=300.0, fy=300.0, cx=319.5, cy=239.5, width=640, height=480)
+    pose = look_at((0.0, -3.0, cam_height), target)
+    rng = np.random.default_rng(5)
+    xy = np.column_stack([rng.uniform(-2, 2, 30), rng.uniform(2, 9, 30)])
+    foot, head = _pixels(cam, pose, xy, rng.normal(1.75, 0.08, 30))
+    boxes = _boxes(foot + rng.normal(0, 1.5, foot.shape), head[:, 1] + rng.normal(0, 1.5, 30))
+    inside = (boxes[:, 0] > 3) & (boxes[:, 0] + boxes[:, 2] < 637) & (boxes[:, 1] > 3) & (boxes[:, 1] + boxes[:, 3] < 477)
+    fp = fuse_foot_and_height(cam, pose, boxes[inside], NOISE, HeightPrior(), _all_cues(int(inside.sum())))
+    ref = fuse_foot_and_height(cam, pose, boxes[inside], NOISE, HeightPrior(iterations=40), _all_cues(int(inside.sum())))
+    assert fp.valid.sum() >= 10
+    np.testing.assert_allclose(fp.xy, ref.xy, atol=1e-3)

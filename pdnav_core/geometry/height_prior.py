@@ -137,8 +137,8 @@ def fuse_foot_and_height(
     var_v = (noise.pixel_sigma**2 + (noise.height_frac * b[:, 3]) ** 2) / camera.fy**2
     wts = np.column_stack([1 / var_u, np.where(cues.foot, 1 / var_v, 0.0), np.where(cues.top, 1 / var_v, 0.0),
                            np.full(n, 1 / prior.std**2), np.full(n, 1 / max(prior.pitch_std, 1e-9) ** 2)])
-    # start: along the foot pixel's bearing, at the range the box height implies for a level camera, or at the
-    # foot point's floor hit where the head row is dropped
+    # start: at the foot point's floor hit where the foot row holds (close for any tilt: the fit then converges in a
+    # few steps), else along the foot pixel's bearing at the range the box height implies for a level camera
     dirs = obs[:n] @ world_from_cam.rotation.T
     c = world_from_cam.translation
     bearing = dirs[:, :2] / np.maximum(np.linalg.norm(dirs[:, :2], axis=1, keepdims=True), 1e-12)
@@ -146,7 +146,7 @@ def fuse_foot_and_height(
     start = c[:2] + rng0[:, None] * bearing
     hit = (dirs[:, 2] < -1e-6) & (c[2] > 0)
     s_hit = np.where(hit, -c[2] / np.where(hit, dirs[:, 2], -1.0), 0.0)
-    use_hit = hit & cues.foot & ~cues.top & (s_hit * np.linalg.norm(dirs[:, :2], axis=1) <= noise.max_range)
+    use_hit = hit & cues.foot & (s_hit * np.linalg.norm(dirs[:, :2], axis=1) <= noise.max_range)
     start = np.where(use_hit[:, None], c[:2] + s_hit[:, None] * dirs[:, :2], start)
     theta = np.column_stack([start, np.full(n, prior.mean), np.zeros(n)])
     theta, info, front = _gauss_newton(theta, nb, nt[:, 1].copy(), wts, np.ascontiguousarray(world_from_cam.rotation.T),
