@@ -4,7 +4,8 @@ Standard message types (ROS 2 Humble definitions) and the topics they go to:
 
 - ``/pdnav/<camera>/image/compressed``: ``sensor_msgs/msg/CompressedImage`` (the JPEG bytes as on the wire;
   a ``bgr8`` frame is JPEG-encoded once), ``frame_id`` = the camera's optical frame (named after the camera);
-- ``/pdnav/<camera>/camera_info``: ``sensor_msgs/msg/CameraInfo`` (K, D, P from the calibration; no rectification);
+- ``/pdnav/<camera>/camera_info``: ``sensor_msgs/msg/CameraInfo`` (K, D, P from the calibration, no
+  rectification; ``convert.ros_distortion`` names the distortion model);
 - ``/pdnav/people``: ``people_msgs/msg/People`` (the definitions of ROS's ``people_msgs``, ``PEOPLE_MSGS``): a
   Person per track, ``name`` = the track id, position and velocity in ``map``, ``reliability`` 1, the 2x2
   covariance as ``tagnames`` ``cov_xx``, ``cov_xy``, ``cov_yy`` with their ``tags`` values (m^2);
@@ -31,7 +32,7 @@ import numpy as np
 
 from pdnav_core.errors import DataNotFoundError, InputError
 from pdnav_core.foxglove.convert import (PERSON_DIAMETER_M, PERSON_HEIGHT_M, ROBOT_FRAME, WORLD_FRAME, ellipse,
-                                         track_rgb)
+                                         intrinsic_matrices, ros_distortion, track_rgb)
 from pdnav_core.geometry.calibration import Calibration
 from pdnav_core.io.jpeg import encode_jpeg
 from pdnav_core.recording import RecordingReader
@@ -143,13 +144,11 @@ class Ros2Messages:
                          format="jpeg", data=np.frombuffer(data, np.uint8))
 
     def camera_info(self, camera: str, seconds: float, cal: Calibration) -> Any:
-        c = cal.camera
-        k = [c.fx, 0.0, c.cx, 0.0, c.fy, c.cy, 0.0, 0.0, 1.0]
-        p = [c.fx, 0.0, c.cx, 0.0, 0.0, c.fy, c.cy, 0.0, 0.0, 0.0, 1.0, 0.0]
-        d = [float(v) for v in np.asarray(c.distortion).reshape(-1)]
-        return self.make("sensor_msgs/msg/CameraInfo", header=self.header(seconds, camera), height=c.height,
-                         width=c.width, distortion_model="plumb_bob" if len(d) <= 5 else "rational_polynomial",
-                         d=d, k=k, r=[1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0], p=p)
+        model, d = ros_distortion(cal.camera.distortion)
+        k, p = intrinsic_matrices(cal)
+        return self.make("sensor_msgs/msg/CameraInfo", header=self.header(seconds, camera), height=cal.camera.height,
+                         width=cal.camera.width, distortion_model=model, d=d, k=k,
+                         r=[1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0], p=p)
 
     def people(self, tracks: Tracks) -> Any:
         persons = [self.make("people_msgs/msg/Person", name=str(t.id), position=self.point(t.x, t.y),

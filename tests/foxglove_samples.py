@@ -38,8 +38,9 @@ def messages(keys: Keys) -> list[tuple[str, bytes]]:
     ]
 
 
-TOPICS = [bridge.image_topic("cam0"), bridge.annotations_topic("cam0"), bridge.PEOPLE_TOPIC, bridge.ROBOT_TOPIC,
-          bridge.PLAN_TOPIC, bridge.TF_TOPIC, bridge.MAP_TOPIC, bridge.STATS_TOPIC]
+TOPICS = [bridge.image_topic("cam0"), bridge.annotations_topic("cam0"), bridge.calibration_topic("cam0"),
+          bridge.PEOPLE_TOPIC, bridge.ROBOT_TOPIC, bridge.PLAN_TOPIC, bridge.TF_TOPIC, bridge.MAP_TOPIC,
+          bridge.STATS_TOPIC]
 """Every topic the samples make, the map included (given a floor map)."""
 
 
@@ -81,3 +82,7 @@ def check_decoded(decoded: dict[str, Any], keys: Keys) -> None:
     grid = decoded[bridge.MAP_TOPIC]
     assert grid.column_count > 0 and len(grid.data) % grid.column_count == 0
     assert decoded[bridge.STATS_TOPIC]["service"] == "tracker"
+    cam = load_calibrations(CALIBRATION)["cam0"].camera
+    calib = decoded[bridge.calibration_topic("cam0")]
+    assert (calib.frame_id, calib.width, calib.height, calib.distortion_model) == ("cam0", 640, 480, "plumb_bob")
+    np.testing.assert_allclose(calib.K, [cam.fx, 0, cam.cx, 0, cam.fy, cam.cy, 0, 0, 1])

@@ -163,7 +163,7 @@ def test_layout_opens_every_topic_the_bridge_sends():
 
     assert sorted(leaves(layout["layout"])) == sorted(panels)
     image = panels["Image!pdnav-cam0"]["imageMode"]
-    shown = {image["imageTopic"], *image["annotations"], *panels["3D!pdnav-scene"]["topics"],
+    shown = {image["imageTopic"], image["calibrationTopic"], *image["annotations"], *panels["3D!pdnav-scene"]["topics"],
              panels["RawMessages!pdnav-stats"]["topicPath"]}
     shown |= {p["value"].split("{")[0] for p in panels["Plot!pdnav-rates"]["paths"]}
     assert shown == set(TOPICS) - {TF_TOPIC}  # the 3D panel reads /tf by itself

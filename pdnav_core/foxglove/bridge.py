@@ -6,14 +6,15 @@ Topics (``TOPICS`` documents them; schemas are Foxglove's well-known ones unless
 - ``/pdnav/<camera>/image``: CompressedImage, the frame's JPEG bytes as on the wire;
 - ``/pdnav/<camera>/annotations``: ImageAnnotations of that camera's detections (boxes, scores, track ids,
   foot points);
+- ``/pdnav/<camera>/calibration``: CameraCalibration of that camera (its frustum in the 3D panel);
 - ``/pdnav/people``, ``/pdnav/robot``, ``/pdnav/plan``: SceneUpdate (the tracked people, the robot, the path);
 - ``/tf``: FrameTransforms (``map`` <- ``base_link`` on every pose; every camera from its calibration);
 - ``/pdnav/map``: Grid of the floor map (when one is given);
 - ``/pdnav/stats``: every service's stats as JSON (schema ``pdnav.service_stats``, the wire's own).
 
-The map and the frame tree are sent again every ``REPEAT_S`` seconds (of sample time, or of wall time through
-``repeat``), so a client that connects late, or a recording opened in the middle, still has them. Thread-safe;
-a message that is not valid raises the schema's SchemaError (the caller counts it).
+The map, the frame tree and the camera calibrations are sent again every ``REPEAT_S`` seconds (of sample time, or
+of wall time through ``repeat``), so a client that connects late, or a recording opened in the middle, still has
+them. Thread-safe; a message that is not valid raises the schema's SchemaError (the caller counts it).
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ REPEAT_S = 1.0
 TOPICS = {
     "/pdnav/<camera>/image": "foxglove.CompressedImage",
     "/pdnav/<camera>/annotations": "foxglove.ImageAnnotations",
+    "/pdnav/<camera>/calibration": "foxglove.CameraCalibration",
     PEOPLE_TOPIC: "foxglove.SceneUpdate",
     ROBOT_TOPIC: "foxglove.SceneUpdate",
     PLAN_TOPIC: "foxglove.SceneUpdate",
@@ -62,6 +64,10 @@ def image_topic(camera: str) -> str:
 
 def annotations_topic(camera: str) -> str:
     return f"/pdnav/{camera}/annotations"
+
+
+def calibration_topic(camera: str) -> str:
+    return f"/pdnav/{camera}/calibration"
 
 
 def scene_files(calibration: str | None, floor_map: str | None) -> tuple[dict[str, Calibration], OccupancyGrid | None]:
@@ -100,8 +106,8 @@ class FoxgloveBridge:
 
     # -- samples
     def on_sample(self, key: str, payload: bytes, now: float) -> list[Output]:
-        """The Foxglove messages of one sample received at ``now`` (s since the epoch), the map and frame tree
-        first when they are due again."""
+        """The Foxglove messages of one sample received at ``now`` (s since the epoch), the map, frame tree and
+        calibrations first when they are due again."""
         root = self.keys.root + "/"
         part = key[len(root):].split("/") if key.startswith(root) else []
         with self._lock:
@@ -121,7 +127,7 @@ class FoxgloveBridge:
             return out
 
     def repeat(self, now: float) -> list[Output]:
-        """The map and frame tree when ``REPEAT_S`` passed since they were last sent (for a timer)."""
+        """The map, frame tree and calibrations when ``REPEAT_S`` passed since they were last sent (for a timer)."""
         with self._lock:
             return self._repeat(now)
 
@@ -132,7 +138,13 @@ class FoxgloveBridge:
         out: list[Output] = [(MAP_TOPIC, convert.grid(self.floor_map, now))] if self.floor_map is not None else []
         if self.calibrations or self.pose is not None:
             out.append((TF_TOPIC, convert.transforms(now, self.calibrations, self.pose)))
+        out += self._calibrations(now, self.calibrations)
         return out
+
+    @staticmethod
+    def _calibrations(now: float, calibrations: Mapping[str, Calibration]) -> list[Output]:
+        return [(calibration_topic(name), convert.camera_calibration(name, cal, now))
+                for name, cal in sorted(calibrations.items())]
 
     def _admit(self, camera: str) -> None:
         if camera not in self.cameras:
@@ -162,7 +174,8 @@ class FoxgloveBridge:
             self.calibrations[info.camera] = cal
             if known is not None and known.to_dict() == cal.to_dict():
                 return []
-            return [(TF_TOPIC, convert.transforms(info.stamp, {info.camera: cal}, None))]
+            return [(TF_TOPIC, convert.transforms(info.stamp, {info.camera: cal}, None)),
+                    *self._calibrations(info.stamp, {info.camera: cal})]
         if kind in IGNORED:
             self.keys.camera_of(key)
             return []

@@ -13,7 +13,8 @@ import math
 from typing import Any, Iterable, Mapping
 
 import numpy as np
-from foxglove.messages import (ArrowPrimitive, CircleAnnotation, Color, CompressedImage, CubePrimitive,
+from foxglove.messages import (ArrowPrimitive, CameraCalibration, CircleAnnotation, Color, CompressedImage,
+                               CubePrimitive,
                                CylinderPrimitive, FrameTransform, FrameTransforms, Grid, ImageAnnotations,
                                KeyValuePair, LinePrimitive, LinePrimitiveLineType, PackedElementField,
                                PackedElementFieldNumericType, Point2, Point3, PointsAnnotation, PointsAnnotationType,
@@ -84,6 +85,33 @@ def _pose(x: float, y: float, z: float = 0.0, theta: float = 0.0) -> Pose:
 
 
 # ------------------------------------------------------------------------------------------------ cameras
+def ros_distortion(distortion: np.ndarray) -> tuple[str, list[float]]:
+    """The ROS (and Foxglove) distortion model and coefficients of OpenCV coefficients: ``plumb_bob`` (k1 k2 p1 p2
+    k3; 0 or 4 coefficients padded with zeros) or ``rational_polynomial`` (the first 8 of 8, 12 or 14: ROS has no
+    model for OpenCV's thin-prism and tilt terms)."""
+    d = [float(v) for v in np.asarray(distortion, dtype=np.float64).reshape(-1)]
+    if len(d) <= 5:
+        return "plumb_bob", d + [0.0] * (5 - len(d))
+    return "rational_polynomial", d[:8]
+
+
+def intrinsic_matrices(cal: Calibration) -> tuple[list[float], list[float]]:
+    """The 3x3 intrinsic matrix K and the 3x4 projection P of the (unrectified) camera, row-major."""
+    c = cal.camera
+    return ([c.fx, 0.0, c.cx, 0.0, c.fy, c.cy, 0.0, 0.0, 1.0],
+            [c.fx, 0.0, c.cx, 0.0, 0.0, c.fy, c.cy, 0.0, 0.0, 0.0, 1.0, 0.0])
+
+
+def camera_calibration(camera: str, cal: Calibration, seconds: float) -> CameraCalibration:
+    """The camera's intrinsics as a CameraCalibration in its optical frame (for the 3D panel's camera frustum and
+    for drawing the scene over the image)."""
+    model, d = ros_distortion(cal.camera.distortion)
+    k, p = intrinsic_matrices(cal)
+    return CameraCalibration(timestamp=stamp(seconds), frame_id=camera, width=cal.camera.width,
+                             height=cal.camera.height, distortion_model=model, D=d, K=k,
+                             R=[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0], P=p)
+
+
 def image(frame: Frame) -> CompressedImage:
     """The frame as a CompressedImage in its camera's frame: a JPEG frame's bytes exactly as on the wire; a
     ``bgr8`` frame is JPEG-encoded once (quality 90)."""
@@ -220,8 +248,8 @@ def camera_transform(camera: str, cal: Calibration, seconds: float) -> FrameTran
     """The camera's optical frame under ``map`` (static mount) or ``base_link`` (robot mount), from its calibration."""
     tx, ty, tz = (float(v) for v in cal.pose.translation)
     parent = WORLD_FRAME if cal.mount == "static" else ROBOT_FRAME
-    return FrameTransform(timestamp=stamp(seconds), parent_frame_id=parent, child_frame_id=camera, translation=Vector3(x=tx, y=ty, z=tz),
-                          rotation=_quaternion(cal.pose.rotation))
+    return FrameTransform(timestamp=stamp(seconds), parent_frame_id=parent, child_frame_id=camera,
+                          translation=Vector3(x=tx, y=ty, z=tz), rotation=_quaternion(cal.pose.rotation))
 
 
 def transforms(seconds: float, calibrations: Mapping[str, Calibration], pose: RobotPose | None) -> FrameTransforms:
