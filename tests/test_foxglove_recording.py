@@ -185,3 +185,12 @@ def test_a_box_at_a_tracks_feet_is_labelled_with_its_id():
     decoded = schema_decoder("foxglove.ImageAnnotations", "protobuf", bytes(type(ann).get_schema().data))(ann.encode())
     assert [t.text for t in decoded.texts] == ["#3 40.0", "9.0"]
     assert (decoded.circles[0].position.x, decoded.circles[0].position.y) == pytest.approx((u + 0.5, v + 0.5))
+
+
+def test_proposals_and_goals_give_nothing_and_unknown_camera_kinds_are_refused():
+    bridge = FoxgloveBridge(KEYS)
+    bridge.repeat(T)  # nothing due afterwards within REPEAT_S
+    assert bridge.on_sample(KEYS.cam("cam0", "proposals"), b"", T) == []
+    assert bridge.on_sample(KEYS.goal, b"", T) == []
+    with pytest.raises(SchemaError, match="camera key"):
+        bridge.on_sample(f"{KEYS.root}/cam/cam0/goal", b"", T)

@@ -12,6 +12,9 @@ Topics (``TOPICS`` documents them; schemas are Foxglove's well-known ones unless
 - ``/pdnav/map``: Grid of the floor map (when one is given);
 - ``/pdnav/stats``: every service's stats as JSON (schema ``pdnav.service_stats``, the wire's own).
 
+Proposals and goals have nothing of their own to show (the verified detections are shown; the plan draws the goal
+it is for): they give no message. Any other key is refused.
+
 The map, the frame tree and the camera calibrations are sent again every ``REPEAT_S`` seconds (of sample time, or
 of wall time through ``repeat``), so a client that connects late, or a recording opened in the middle, still has
 them. Thread-safe; a message that is not valid raises the schema's SchemaError (the caller counts it).
@@ -53,9 +56,6 @@ TOPICS = {
 FIXED_TOPICS = {PEOPLE_TOPIC: "SceneUpdate", ROBOT_TOPIC: "SceneUpdate", PLAN_TOPIC: "SceneUpdate",
                 TF_TOPIC: "FrameTransforms", MAP_TOPIC: "Grid", STATS_TOPIC: "json"}
 """The topics that do not depend on the cameras: topic -> schema class name (``json``: the stats)."""
-IGNORED = ("proposals", "goal")
-"""Wire messages with nothing of their own to show: proposals (the verified detections are shown) and the goal
-(the plan draws the goal it is for)."""
 
 
 def image_topic(camera: str) -> str:
@@ -176,7 +176,7 @@ class FoxgloveBridge:
                 return []
             return [(TF_TOPIC, convert.transforms(info.stamp, {info.camera: cal}, None)),
                     *self._calibrations(info.stamp, {info.camera: cal})]
-        if kind in IGNORED:
+        if kind == "proposals":
             self.keys.camera_of(key)
             return []
         raise SchemaError(f"key {key!r} is not a pdnav camera key")
