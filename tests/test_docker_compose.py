@@ -4,7 +4,7 @@ scripts/docker-engine.sh starts an engine when none answers (as root: Debian's d
 and scripts/docker-build.sh builds the image from a local Debian base, since Docker Hub is out of reach here.
 Then, from the host: every container runs; the viewer answers on 127.0.0.1; examples/outside_client.py gets
 tracks and a plan for its goal; `--scale proposal=2` adds a worker without recreating the others, and the two
-split the frames with none proposed twice; a verifier killed by `docker kill` is brought back by the restart
+split the frames with none proposed twice; a verifier whose process is killed is brought back by the restart
 policy and tracking resumes; `docker compose down` stops everything with status 0 within 15 s. Everything the
 test started goes at the end: the containers and network (a project of its own), the image it built (a tag of
 its own), the base image if it made it, the engine if it started it; the host's network settings are checked
@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -116,6 +117,7 @@ def stack():
             _run(["docker", "rmi", BASE])
         if started.stdout.strip() == "started":
             _check(_run(["bash", "scripts/docker-engine.sh", "stop"]), "scripts/docker-engine.sh stop")
+            assert _run(["docker", "info"]).returncode != 0, "the engine this test started still runs"
         assert _host_network() == network_before, "the host's network settings changed"
 
 
@@ -170,10 +172,9 @@ def test_image_is_small_and_carries_no_tests(stack):
     print(f"\nimage {IMAGE}: {size / 1e9:.2f} GB")
     assert size <= IMAGE_LIMIT, f"image is {size / 1e9:.2f} GB, target {IMAGE_LIMIT / 1e9:.1f} GB"
     listing = _check(_run(["docker", "run", "--rm", "--entrypoint", "sh", IMAGE, "-c",
-                           "ls /app; find /opt/pdnav -type d -name tests | head -3; ls /opt/pdnav/bin/pip 2>&1"]),
-                     "docker run ls")
-    assert listing.split()[:2] == ["deploy", "pdnav_core"], listing
-    assert "/tests" not in listing and "No such file" in listing, listing
+                           "ls /app; find /opt/pdnav -type d -name tests; ls /opt/pdnav/bin"]), "docker run ls")
+    assert listing.split()[:2] == ["deploy", "pdnav_core"], listing  # /app: only what the commands name
+    assert "/tests" not in listing and "pip" not in listing.split(), listing
 
 
 def test_every_container_runs_and_the_viewer_answers(stack, listener):
@@ -207,6 +208,7 @@ def test_scale_proposal_splits_frames_without_recreating_the_stack(stack, listen
     before = {name: stack.ids(name) for name in SERVICES}
     with listener.lock:
         listener.proposals.clear()
+        processed_before = {i: s.counters["processed"] for (svc, i), s in listener.stats.items() if svc == "proposal"}
     _check(stack.compose("up", "-d", "--no-build", "--scale", "proposal=2"), "docker compose up --scale proposal=2")
     after = {name: stack.ids(name) for name in SERVICES}
     assert len(after["proposal"]) == 2 and before["proposal"][0] in after["proposal"], after
@@ -220,16 +222,20 @@ def test_scale_proposal_splits_frames_without_recreating_the_stack(stack, listen
     assert wait_until(both_working, 120, 1.0), f"{listener.stats.keys()}; logs:\n{stack.logs()}"
     with listener.lock:
         counts = Counter(listener.proposals)
-        per_worker = {inst: s.counters["processed"] for (svc, inst), s in listener.stats.items() if svc == "proposal"}
-    print(f"\nproposal workers: frames processed {per_worker}")
+        split = {i: s.counters["processed"] - processed_before.get(i, 0)
+                 for (svc, i), s in listener.stats.items() if svc == "proposal"}
+    print(f"\nproposal workers: frames processed since the scale-up {split}, {len(counts)} proposed")
     twice = [seq for seq, n in counts.items() if n > 1]
     assert not twice, f"frames proposed twice: {twice[:10]}"
 
 
 def test_killed_verifier_is_restarted_and_tracking_resumes(stack, listener):
+    """The verifier's process is killed (SIGKILL from the host, as a crash or the OOM killer would): the restart
+    policy brings it back and tracks come out again. Not `docker kill`: Docker counts that as a manual stop and
+    applies no restart policy to it (20.10: the container stays exited, RestartCount 0)."""
     (verifier,) = stack.ids("verifier")
-    restarts = stack.state(verifier).get("RestartCount", 0)
-    _check(_run(["docker", "kill", verifier]), "docker kill")
+    restarts = _restart_count(verifier)
+    os.kill(stack.state(verifier)["Pid"], signal.SIGKILL)
     killed = time.time()
     assert wait_until(lambda: stack.state(verifier)["Running"] and _restart_count(verifier) > restarts, 60, 0.5), \
         f"not restarted: {stack.state(verifier)}"
@@ -243,11 +249,13 @@ def _restart_count(container: str) -> int:
 
 def test_compose_down_stops_everything_cleanly(stack):
     ids = [i for name in SERVICES for i in stack.ids(name)]
-    waiter = subprocess.Popen(["docker", "wait", *ids], stdout=subprocess.PIPE, text=True)
+    # one `docker wait` each: a waiter of several gives up at the first container that `down` removes
+    waiters = [subprocess.Popen(["docker", "wait", i], stdout=subprocess.PIPE, text=True) for i in ids]
+    time.sleep(1.0)  # every waiter attached
     t0 = time.time()
     down = stack.compose("down", "--timeout", "15")
     took = time.time() - t0
-    codes = waiter.communicate(timeout=30)[0].split()
+    codes = [w.communicate(timeout=30)[0].strip() for w in waiters]
     print(f"\ndocker compose down: {took:.1f} s, exit codes {codes}")
     _check(down, "docker compose down")
     assert codes == ["0"] * len(ids), f"exit codes {dict(zip(ids, codes))}"
