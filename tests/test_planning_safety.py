@@ -93,6 +93,20 @@ def test_evasion_stays_out_of_walls():
     assert abs(pose[1] - 0.8) > 0.3  # it moved out of the centre line
 
 
+def test_follower_may_not_drive_into_a_wall():
+    """A follower steering into the wall from 0.2 m (inside the inflated band, as after an evasion at a door) is
+    slowed and stopped short of it; along the wall its command is kept."""
+    grid = _open()
+    layer = SafetyLayer(grid, 0.25, 1.0, 1.5)
+    pose = np.array([19.7, 5.0, 0.0])  # the border wall starts at x = 19.9
+    for k in range(30):
+        v, w, _ = layer.command(pose, 0.5, 0.3, [], k * DT)
+        pose = pose + np.array([v * math.cos(pose[2]) * DT, v * math.sin(pose[2]) * DT, w * DT])
+        assert not grid.obstacle[grid.world_to_cell(pose[0], pose[1])]
+    assert layer.command(pose, 0.5, 0.3, [], 3.0)[0] < 0.1
+    assert layer.command(np.array([19.7, 5.0, math.pi / 2]), 0.5, 0.0, [], 0.0) == (0.5, 0.0, "follow")
+
+
 def test_dropped_track_is_coasted_then_forgotten():
     layer = _layer(memory_s=1.0)
     seen = layer.people_now([Person(5.0, 5.0, 1.0, 0.0, id=7)], 0.0, 0.2)

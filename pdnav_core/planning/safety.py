@@ -12,7 +12,8 @@ where the robot rolls out a command ``(v, w)`` held constant (unicycle, the simu
 walk on at their tracked velocity, their track first brought forward by its age (latency). In order:
 
 1. **slow down**: the largest share ``s`` of the follower's command ``(s v, s w)`` (same curvature) that stays
-   clear for ``stop_horizon_s``;
+   clear for ``stop_horizon_s`` and does not drive the robot's centre into a wall within ``wall_horizon_s`` (a
+   follower cutting a door's corner from the inflated band would);
 2. **stop** (turning in place is allowed) when standing still stays clear for ``evade_horizon_s``;
 3. **evade**: someone would walk into the stopped robot (a person who does not yield), so it picks, from a
    window of speeds (backwards included) and turn rates, each driven for ``evade_move_s`` and then standing
@@ -55,6 +56,7 @@ class SafetyParams:
     evade_buffer_m: float = 0.3  #: evading, extra slack up to this is worth more than staying near the follower [m]
     evade_nearness: float = 0.05  #: slack [m] traded for a unit of distance from the follower's command
     memory_s: float = 2.0  #: a track that disappears is coasted this long [s]
+    wall_horizon_s: float = 0.5  #: the follower's command may not drive the robot's centre into a wall this soon [s]
     dt: float = 0.1  #: roll-out step [s]
 
     def validate(self) -> None:
@@ -65,6 +67,7 @@ class SafetyParams:
             "reverse_speed": self.reverse_speed >= 0, "evade_speed": self.evade_speed > 0,
             "evade_move_s": self.evade_move_s > 0, "speed_steps": self.speed_steps >= 2,
             "turn_steps": self.turn_steps >= 2, "memory_s": self.memory_s >= 0, "dt": self.dt > 0,
+            "wall_horizon_s": self.wall_horizon_s > 0,
             "evade_buffer_m": self.evade_buffer_m >= 0, "evade_nearness": self.evade_nearness >= 0,
         }
         for name, ok in checks.items():
@@ -134,9 +137,10 @@ class SafetyLayer:
         clear = np.linalg.norm(robot[:, :, None, :] - future, axis=3) - p.body_m  # (C, K, n)
         return (clear.min(axis=2) - (p.margin_m + p.margin_growth * t)[None]).min(axis=1)
 
-    def _enters_map(self, pose: np.ndarray, commands: np.ndarray, horizon_s: float, moving: int) -> np.ndarray:
+    def _enters_map(self, pose: np.ndarray, commands: np.ndarray, horizon_s: float, moving: int | None,
+                    inflated: bool = True) -> np.ndarray:
         """Per command, whether its roll-out leaves the map or enters the inflated static map (the truly
-        occupied cells only, when the robot already stands in the inflated band)."""
+        occupied cells only, when the robot already stands in the inflated band or ``inflated`` is False)."""
         steps = max(int(round(horizon_s / self.params.dt)), 1)
         pts = rollout(pose, commands, steps, self.params.dt, moving).reshape(-1, 2)
         res, (ox, oy) = self.grid.resolution, self.grid.origin
@@ -145,7 +149,7 @@ class SafetyLayer:
         rows, cols = self.grid.shape
         inside = (ix >= 0) & (ix < cols) & (iy >= 0) & (iy < rows)
         here = self.grid.world_to_cell(pose[0], pose[1]) if self.grid.contains(pose[0], pose[1]) else None
-        mask = self.grid.obstacle if here is not None and self.blocked[here] else self.blocked
+        mask = self.blocked if inflated and here is not None and not self.blocked[here] else self.grid.obstacle
         bad = ~inside
         bad[inside] = mask[iy[inside], ix[inside]]
         return bad.reshape(len(commands), steps).any(axis=1)
@@ -164,7 +168,8 @@ class SafetyLayer:
         crowd = self.people_now(people, now, age_s)
         if abs(v) > 1e-9:
             nominal = np.stack([self._shares * v, self._shares * w], axis=1)
-            ok = np.flatnonzero(self._slack(pose, nominal, crowd, p.stop_horizon_s) >= 0)
+            clear = self._slack(pose, nominal, crowd, p.stop_horizon_s) >= 0
+            ok = np.flatnonzero(clear & ~self._enters_map(pose, nominal, p.wall_horizon_s, None, inflated=False))
             if len(ok):
                 k = int(ok[0])
                 return float(nominal[k, 0]), float(nominal[k, 1]), ("follow" if k == 0 else "slow")
