@@ -80,7 +80,12 @@ def main() -> int:
                 seen["plan_for_goal"] = {"status": msg["status"], "waypoints": len(msg["waypoints"]),
                                          "cost": msg["cost"], "reason": msg["reason"]}
 
-    with zenoh.open(conf) as session:
+    try:
+        session = zenoh.open(conf)
+    except zenoh.ZError as exc:
+        print(f"outside_client: cannot reach the router at {args.connect}: {exc}", file=sys.stderr)
+        return 1
+    with session:
         subs = [session.declare_subscriber(f"{root}/tracks", on_tracks),
                 session.declare_subscriber(f"{root}/robot/plan", on_plan)]
         goal_pub = session.declare_publisher(f"{root}/robot/goal", congestion_control=zenoh.CongestionControl.BLOCK,
