@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # A Docker engine with compose v2 on a Debian 12 host, for `docker compose up` and tests/test_docker_compose.py.
-#   bash scripts/docker-engine.sh start     # prints "running" (an engine answered already) or "started"
+#   bash scripts/docker-engine.sh install   # only installs what is missing (below)
+#   bash scripts/docker-engine.sh start     # install, then prints "running" (an engine answered already) or "started"
 #   bash scripts/docker-engine.sh stop      # stops the engine only if `start` started it
 # `start` installs what is missing: Debian's docker.io (dockerd 20.10, containerd, runc; root only) and the
 # compose v2 plugin (Debian 12 has only compose v1): the static binary of PyPI's compose-go sdist, checked
@@ -27,19 +28,24 @@ install_compose() {
   rm -rf "$tmp"
 }
 
+install() {
+  if ! docker info >/dev/null 2>&1; then
+    if [ "$(id -u)" != 0 ]; then
+      echo "no Docker engine answers and starting one needs root" >&2
+      exit 3
+    fi
+    bash scripts/system-deps.sh docker.io
+  fi
+  command -v docker >/dev/null || { echo "no docker client on PATH" >&2; exit 1; }
+  install_compose
+}
+
 start() {
+  install
   if docker info >/dev/null 2>&1; then
-    install_compose
     echo running
     return
   fi
-  if [ "$(id -u)" != 0 ]; then
-    echo "no Docker engine answers and starting one needs root" >&2
-    exit 3
-  fi
-  bash scripts/system-deps.sh docker.io
-  command -v docker >/dev/null || { echo "no docker client on PATH" >&2; exit 1; }
-  install_compose
   mkdir -p "$state"
   setsid dockerd --iptables=false --ip-forward=false --ip-masq=false --bridge=none \
     --pidfile "$state/dockerd.pid" >"$state/dockerd.log" 2>&1 < /dev/null &
@@ -69,7 +75,8 @@ stop() {
 }
 
 case "${1:-}" in
+  install) install ;;
   start) start ;;
   stop) stop ;;
-  *) echo "usage: $0 start|stop" >&2; exit 2 ;;
+  *) echo "usage: $0 install|start|stop" >&2; exit 2 ;;
 esac

@@ -97,11 +97,12 @@ def _check(proc: subprocess.CompletedProcess, what: str) -> str:
 @pytest.fixture(scope="module")
 def stack():
     """The project built and started with `docker compose up -d`; everything it started is removed after."""
+    installed = _run(["bash", "scripts/docker-engine.sh", "install"])  # iptables comes with docker.io
+    if installed.returncode == 3 and not _in_ci():
+        pytest.skip(f"no Docker engine can be started here: {installed.stderr.strip()}")
+    _check(installed, "scripts/docker-engine.sh install")
     network_before = _host_network()
-    started = _run(["bash", "scripts/docker-engine.sh", "start"])
-    if started.returncode == 3 and not _in_ci():
-        pytest.skip(f"no Docker engine can be started here: {started.stderr.strip()}")
-    _check(started, "scripts/docker-engine.sh start")
+    started = _check(_run(["bash", "scripts/docker-engine.sh", "start"]), "scripts/docker-engine.sh start")
     had_base = _run(["docker", "image", "inspect", BASE]).returncode == 0
     stack = Stack()
     try:
@@ -115,7 +116,7 @@ def stack():
         _run(["docker", "rmi", IMAGE])
         if not had_base:
             _run(["docker", "rmi", BASE])
-        if started.stdout.strip() == "started":
+        if started.strip() == "started":
             _check(_run(["bash", "scripts/docker-engine.sh", "stop"]), "scripts/docker-engine.sh stop")
             assert _run(["docker", "info"]).returncode != 0, "the engine this test started still runs"
         assert _host_network() == network_before, "the host's network settings changed"
