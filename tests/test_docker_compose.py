@@ -7,9 +7,9 @@ tracks and a plan for its goal; `--scale proposal=2` adds a worker without recre
 split the frames with none proposed twice; a verifier whose process is killed is brought back by the restart
 policy and tracking resumes; `docker compose down` stops everything with status 0 within 15 s. Everything the
 test started goes at the end: the containers and network (a project of its own), the image it built (a tag of
-its own), the base image if it made it, the engine if it started it; the host's network settings are checked
-unchanged. Skipped, with the reason, only where no engine can be started (not root and none running); in CI,
-never."""
+its own), the base image if it made it, in CI the build cache (kept elsewhere for the next run), the engine if
+it started it; the host's network settings are checked unchanged. Skipped, with the reason, only where no
+engine can be started (not root and none running); in CI, never."""
 
 from __future__ import annotations
 
@@ -116,6 +116,8 @@ def stack():
         _run(["docker", "rmi", IMAGE])
         if not had_base:
             _run(["docker", "rmi", BASE])
+        if _in_ci():  # a CI machine starts empty: the build cache (several GB) would serve no later run
+            _run(["docker", "builder", "prune", "-af"])
         if started.strip() == "started":
             _check(_run(["bash", "scripts/docker-engine.sh", "stop"]), "scripts/docker-engine.sh stop")
             assert _run(["docker", "info"]).returncode != 0, "the engine this test started still runs"
