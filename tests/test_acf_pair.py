@@ -24,7 +24,7 @@ def half_frame(shared: Path) -> np.ndarray:
 def test_default_is_the_pair_of_shipped_models() -> None:
     det = load_detector("default")
     assert isinstance(det, AcfPairDetector)
-    assert det.model.opts.model_ds == (100.0, 41.0) and det.small_model.opts.model_ds == (50.0, 20.5)
+    assert det.model.opts.model_ds == (100.0, 41.0) and det.small.model.opts.model_ds == (50.0, 20.5)
     assert isinstance(load_detector("large"), AcfDetector) and load_detector("upsampled").model.opts.pyramid.n_oct_up == 1
     pair = load_detector(f"{DEFAULT_MODEL}+{SMALL_MODEL}")
     assert isinstance(pair, AcfPairDetector) and pair.min_scale == 0.5

@@ -75,9 +75,10 @@ class AcfDetector:
         out = [self.level_boxes(pyr, i) for i in range(pyr.n_scales)]
         return np.concatenate(out) if out else np.zeros((0, 6))
 
-    def level_boxes(self, pyr: Pyramid, i: int) -> np.ndarray:
-        """The windows this model's cascade keeps on level ``i`` of ``pyr`` (see :func:`level_windows`)."""
-        return level_windows(self._cascade.scan(self.scanned(pyr.data[i])), self.model.opts, pyr, i)
+    def level_boxes(self, pyr: Pyramid, i: int, pad: tuple[int, int] | None = None) -> np.ndarray:
+        """The windows this model's cascade keeps on level ``i`` of ``pyr`` (see :func:`level_windows`); ``pad``
+        is the pyramid's padding when another model built it (default: this model's own)."""
+        return level_windows(self._cascade.scan(self.scanned(pyr.data[i])), self.model.opts, pyr, i, pad)
 
     def detect(self, image: np.ndarray) -> np.ndarray:
         """``(n, 5)`` float64 ``[x, y, w, h, score]`` after NMS, sorted by decreasing score (toolbox coordinates).

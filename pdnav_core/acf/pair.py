@@ -15,8 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pdnav_core.acf.cascade import Cascade
-from pdnav_core.acf.detector import AcfDetector, level_windows
+from pdnav_core.acf.detector import AcfDetector
 from pdnav_core.acf.image import as_rgb_image
 from pdnav_core.acf.model import AcfModel
 from pdnav_core.acf.nms import bb_nms
@@ -54,13 +53,9 @@ class AcfPairDetector:
         small.validate()
         check_pair(large, small)
         self.large = AcfDetector(large, fast=fast)
-        self.small_model = small
+        self.small = AcfDetector(small, fast=fast)
         self.fast = fast
-        o = small.opts
-        fids, thrs, hs, child = small.cascade_arrays()
-        self._small = Cascade(fids, thrs, hs, child, small.tree_depth, o.cascade_shrink, o.model_ds_pad[0],
-                              o.model_ds_pad[1], o.stride, o.casc_thr)
-        self.min_scale = o.model_ds[0] / large.opts.model_ds[0]
+        self.min_scale = small.opts.model_ds[0] / large.opts.model_ds[0]
 
     @property
     def model(self) -> AcfModel:
@@ -76,8 +71,7 @@ class AcfPairDetector:
         pyr = self.large.pyramid(rgb)
         pad = self.model.opts.pyramid.pad
         out = [self.large.level_boxes(pyr, i) for i in range(pyr.n_scales)]
-        out += [level_windows(self._small.scan(level), self.small_model.opts, pyr, i, pad)
-                for i, level in enumerate(pyr.data) if pyr.scales[i] > self.min_scale]
+        out += [self.small.level_boxes(pyr, i, pad) for i in range(pyr.n_scales) if pyr.scales[i] > self.min_scale]
         return np.concatenate(out) if out else np.zeros((0, 6))
 
     def detect(self, image: np.ndarray) -> np.ndarray:
