@@ -32,9 +32,9 @@ import numpy as np
 
 from pdnav_core.errors import DataNotFoundError, InputError
 from pdnav_core.foxglove.convert import (PERSON_DIAMETER_M, PERSON_HEIGHT_M, ROBOT_FRAME, WORLD_FRAME, ellipse,
-                                         intrinsic_matrices, ros_distortion, track_rgb)
+                                         intrinsic_matrices, jpeg_bytes, quaternion_xyzw, ros_distortion, track_rgb,
+                                         yaw_xyzw)
 from pdnav_core.geometry.calibration import Calibration
-from pdnav_core.io.jpeg import encode_jpeg
 from pdnav_core.recording import RecordingReader
 from pdnav_core.schema import CameraInfo, Frame, Keys, Plan, RobotPose, SchemaError, Tracks
 
@@ -119,13 +119,12 @@ class Ros2Messages:
         return self.make("geometry_msgs/msg/Point", x=float(x), y=float(y), z=float(z))
 
     def quaternion(self, rotation: np.ndarray) -> Any:
-        from scipy.spatial.transform import Rotation
-
-        x, y, z, w = Rotation.from_matrix(rotation).as_quat()
-        return self.make("geometry_msgs/msg/Quaternion", x=float(x), y=float(y), z=float(z), w=float(w))
+        x, y, z, w = quaternion_xyzw(rotation)
+        return self.make("geometry_msgs/msg/Quaternion", x=x, y=y, z=z, w=w)
 
     def yaw(self, theta: float) -> Any:
-        return self.make("geometry_msgs/msg/Quaternion", z=math.sin(theta / 2), w=math.cos(theta / 2))
+        x, y, z, w = yaw_xyzw(theta)
+        return self.make("geometry_msgs/msg/Quaternion", x=x, y=y, z=z, w=w)
 
     def pose(self, x: float, y: float, z: float = 0.0, theta: float = 0.0) -> Any:
         return self.make("geometry_msgs/msg/Pose", position=self.point(x, y, z), orientation=self.yaw(theta))
@@ -135,13 +134,8 @@ class Ros2Messages:
 
     # -- pdnav messages
     def compressed_image(self, frame: Frame) -> Any:
-        if frame.encoding == "jpeg":
-            data = frame.data
-        else:
-            data = encode_jpeg(np.frombuffer(frame.data, np.uint8).reshape(frame.height, frame.width, 3)[:, :, ::-1],
-                               quality=90)
         return self.make("sensor_msgs/msg/CompressedImage", header=self.header(frame.stamp, frame.camera),
-                         format="jpeg", data=np.frombuffer(data, np.uint8))
+                         format="jpeg", data=np.frombuffer(jpeg_bytes(frame), np.uint8))
 
     def camera_info(self, camera: str, seconds: float, cal: Calibration) -> Any:
         model, d = ros_distortion(cal.camera.distortion)

@@ -71,13 +71,25 @@ def track_color(track_id: int, alpha: float = 0.8) -> Color:
     return Color(r=r, g=g, b=b, a=alpha)
 
 
-def _quaternion(rotation: np.ndarray) -> Quaternion:
+def quaternion_xyzw(rotation: np.ndarray) -> tuple[float, float, float, float]:
+    """The unit quaternion (x, y, z, w) of a 3x3 rotation matrix."""
     x, y, z, w = Rotation.from_matrix(rotation).as_quat()
-    return Quaternion(x=float(x), y=float(y), z=float(z), w=float(w))
+    return float(x), float(y), float(z), float(w)
+
+
+def yaw_xyzw(theta: float) -> tuple[float, float, float, float]:
+    """The unit quaternion (x, y, z, w) of a rotation by ``theta`` rad about z."""
+    return 0.0, 0.0, math.sin(theta / 2), math.cos(theta / 2)
+
+
+def _quaternion(rotation: np.ndarray) -> Quaternion:
+    x, y, z, w = quaternion_xyzw(rotation)
+    return Quaternion(x=x, y=y, z=z, w=w)
 
 
 def _yaw(theta: float) -> Quaternion:
-    return Quaternion(x=0.0, y=0.0, z=math.sin(theta / 2), w=math.cos(theta / 2))
+    x, y, z, w = yaw_xyzw(theta)
+    return Quaternion(x=x, y=y, z=z, w=w)
 
 
 def _pose(x: float, y: float, z: float = 0.0, theta: float = 0.0) -> Pose:
@@ -112,15 +124,18 @@ def camera_calibration(camera: str, cal: Calibration, seconds: float) -> CameraC
                              R=[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0], P=p)
 
 
-def image(frame: Frame) -> CompressedImage:
-    """The frame as a CompressedImage in its camera's frame: a JPEG frame's bytes exactly as on the wire; a
-    ``bgr8`` frame is JPEG-encoded once (quality 90)."""
+def jpeg_bytes(frame: Frame) -> bytes:
+    """The frame as JPEG: a JPEG frame's bytes exactly as on the wire; a ``bgr8`` frame encoded once (quality 90)."""
     if frame.encoding == "jpeg":
-        data = frame.data
-    else:
-        bgr = np.frombuffer(frame.data, np.uint8).reshape(frame.height, frame.width, 3)
-        data = encode_jpeg(bgr[:, :, ::-1], quality=90)
-    return CompressedImage(timestamp=stamp(frame.stamp), frame_id=frame.camera, data=data, format="jpeg")
+        return frame.data
+    bgr = np.frombuffer(frame.data, np.uint8).reshape(frame.height, frame.width, 3)
+    return encode_jpeg(bgr[:, :, ::-1], quality=90)
+
+
+def image(frame: Frame) -> CompressedImage:
+    """The frame as a CompressedImage in its camera's frame (:func:`jpeg_bytes`)."""
+    return CompressedImage(timestamp=stamp(frame.stamp), frame_id=frame.camera, data=jpeg_bytes(frame),
+                           format="jpeg")
 
 
 def box_track_ids(boxes: np.ndarray, feet: Mapping[int, tuple[float, float]]) -> list[int | None]:
