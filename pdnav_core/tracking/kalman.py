@@ -40,15 +40,10 @@ def max_eig2(m: np.ndarray) -> float:
 def new_cv_filter(position: np.ndarray, position_cov: np.ndarray, velocity_std: np.ndarray | float) -> KalmanFilter:
     """A filterpy KalmanFilter at ``position`` (dim,), at rest, with the given position covariance and velocity std."""
     dim = len(position)
-    kf = KalmanFilter(dim_x=2 * dim, dim_z=dim)
-    kf.x = np.concatenate([position, np.zeros(dim)])
-    kf.P = np.zeros((2 * dim, 2 * dim))
-    kf.P[:dim, :dim] = position_cov
-    kf.P[dim:, dim:] = np.diag(np.broadcast_to(np.asarray(velocity_std, dtype=np.float64) ** 2, (dim,)))
-    kf.H = np.eye(dim, 2 * dim)
-    if dim == 2:
-        kf.inv = inv2
-    return kf
+    cov = np.zeros((2 * dim, 2 * dim))
+    cov[:dim, :dim] = position_cov
+    cov[dim:, dim:] = np.diag(np.broadcast_to(np.asarray(velocity_std, dtype=np.float64) ** 2, (dim,)))
+    return new_filter(np.concatenate([position, np.zeros(dim)]), cov, dim)
 
 
 def predict_many(x: np.ndarray, p: np.ndarray, f: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
