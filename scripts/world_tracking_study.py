@@ -29,7 +29,7 @@ from pdnav_core.geometry import Calibration, FloorNoise, load_calibrations, proj
 from pdnav_core.geometry.height_prior import fuse_foot_and_height
 from pdnav_core.io.mot import read_detections, write_mot_results
 from pdnav_core.paths import REPO_ROOT, shared_path
-from pdnav_core.tracking.association import box_iou
+from pdnav_core.geometry.boxes import box_iou
 from pdnav_core.tracking.evaluation import evaluate_mot
 from pdnav_core.tracking.mot_world import track_world_sequence
 from pdnav_core.tracking.params import WorldTrackerParams

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 from filterpy.common import Q_continuous_white_noise
 
-from pdnav_core.tracking.association import box_iou, jpda_probabilities, mahalanobis, nearest_neighbour, nn_jpda
+from pdnav_core.geometry.boxes import box_iou
+from pdnav_core.tracking.association import jpda_probabilities, mahalanobis, nearest_neighbour, nn_jpda
 from pdnav_core.tracking.kalman import cv_process_noise, cv_transition, inv2, max_eig2
 
 

@@ -20,6 +20,7 @@ import numpy as np
 
 from pdnav_core.acf import windows as W
 from pdnav_core.errors import DataNotFoundError, InputError
+from pdnav_core.geometry.boxes import box_iou
 from pdnav_core.io.frames import read_image
 
 #: IoU range (with the best-overlapping boxed person) of a detection kept as a hard negative.
@@ -73,17 +74,6 @@ def scene_positive_windows(scenes: list[tuple[Path, Path]], out_hw: tuple[int, i
             win = W.crop_window(img, b, out_hw)
             out += [win, np.ascontiguousarray(win[:, ::-1])]
     return np.stack(out) if out else np.zeros((0, *out_hw, 3), np.uint8)
-
-
-def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(m, n) IoU of ``[x, y, w, h]`` boxes."""
-    ax1, ay1 = a[:, 0:1] + a[:, 2:3], a[:, 1:2] + a[:, 3:4]
-    bx1, by1 = b[None, :, 0] + b[None, :, 2], b[None, :, 1] + b[None, :, 3]
-    iw = np.clip(np.minimum(ax1, bx1) - np.maximum(a[:, 0:1], b[None, :, 0]), 0, None)
-    ih = np.clip(np.minimum(ay1, by1) - np.maximum(a[:, 1:2], b[None, :, 1]), 0, None)
-    inter = iw * ih
-    union = a[:, 2:3] * a[:, 3:4] + b[None, :, 2] * b[None, :, 3] - inter
-    return inter / np.maximum(union, 1e-12)
 
 
 def mislocated_boxes(dets: np.ndarray, people: np.ndarray) -> np.ndarray:

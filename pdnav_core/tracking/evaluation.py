@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from pdnav_core.errors import DataNotFoundError
-from pdnav_core.tracking.association import box_iou
+from pdnav_core.geometry.boxes import box_iou
 
 METRICS = ("mota", "idf1", "motp", "num_switches", "mostly_tracked", "mostly_lost", "precision", "recall",
            "num_false_positives", "num_misses", "num_unique_objects")

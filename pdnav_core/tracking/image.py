@@ -10,7 +10,7 @@ from collections import Counter
 
 import numpy as np
 
-from pdnav_core.tracking.association import box_iou
+from pdnav_core.geometry.boxes import box_iou
 from pdnav_core.tracking.kalman import max_eig2
 from pdnav_core.tracking.params import ImageTrackerParams
 from pdnav_core.tracking.track import TrackEstimate, TrackState
