@@ -13,23 +13,11 @@ from typing import Callable
 import numpy as np
 
 from pdnav_core.errors import DataNotFoundError
+from pdnav_core.geometry.boxes import box_iou
 from pdnav_core.verifier.dataset import Detector, list_images, read_rgb
 from pdnav_core.verifier.fusion import FusionRule, fit_fusion
 
 MATCH_IOU = 0.5
-
-
-def iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(n, m) IoU of boxes ``[x y w h]``."""
-    a = np.asarray(a, np.float64).reshape(-1, 4)
-    b = np.asarray(b, np.float64).reshape(-1, 4)
-    x0 = np.maximum(a[:, None, 0], b[None, :, 0])
-    y0 = np.maximum(a[:, None, 1], b[None, :, 1])
-    x1 = np.minimum(a[:, None, 0] + a[:, None, 2], b[None, :, 0] + b[None, :, 2])
-    y1 = np.minimum(a[:, None, 1] + a[:, None, 3], b[None, :, 1] + b[None, :, 3])
-    inter = np.clip(x1 - x0, 0, None) * np.clip(y1 - y0, 0, None)
-    union = (a[:, 2] * a[:, 3])[:, None] + (b[:, 2] * b[:, 3])[None, :] - inter
-    return inter / np.maximum(union, 1e-12)
 
 
 def sequence_frames(seq: Path) -> list[Path]:
@@ -54,7 +42,7 @@ def labelled_proposals(
         if not len(det):
             continue
         boxes = gt.boxes.get(k, (np.zeros((0, 4)), None))[0]
-        hit = iou(det[:, :4], boxes).max(axis=1) >= MATCH_IOU if len(boxes) else np.zeros(len(det), bool)
+        hit = box_iou(det[:, :4], np.asarray(boxes, np.float64).reshape(-1, 4)).max(axis=1) >= MATCH_IOU if len(boxes) else np.zeros(len(det), bool)
         acf.append(det[:, 4])
         logits.append(logits_fn(rgb, det))
         labels.append(hit)
