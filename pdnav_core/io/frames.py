@@ -34,7 +34,7 @@ def read_image(path: str | Path) -> np.ndarray:
     img = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
     if img is None:
         raise InputError(f"cannot decode image {path} (corrupt or not an image)")
-    return np.ascontiguousarray(img[:, :, ::-1])
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
 def list_images(folder: str | Path) -> list[Path]:
@@ -75,7 +75,7 @@ def capture(source: str | int, timeout: float = 0.0) -> Iterator[np.ndarray]:
             ok, bgr = cap.read()
             if not ok:
                 return
-            yield np.ascontiguousarray(bgr[:, :, ::-1])
+            yield cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
     finally:
         cap.release()
 

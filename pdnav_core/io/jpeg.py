@@ -70,7 +70,7 @@ def _frame_header(sof: bytes) -> JpegHeader:
 
 def encode_jpeg(rgb: np.ndarray, quality: int = 90) -> bytes:
     """JFIF bytes of an RGB uint8 ``H x W x 3`` image at ``quality`` (1-100); InputError when OpenCV fails."""
-    bgr = np.ascontiguousarray(rgb[:, :, ::-1])
+    bgr = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR)  # far faster than a negative-stride copy
     ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
     if not ok:
         raise InputError("JPEG encoding failed")
@@ -83,4 +83,4 @@ def decode_jpeg(data: bytes) -> np.ndarray:
     bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
     if bgr is None:
         raise InputError(f"corrupt JPEG ({len(data)} bytes)")
-    return np.ascontiguousarray(bgr[:, :, ::-1])
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)  # far faster than a negative-stride numpy copy
