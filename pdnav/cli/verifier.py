@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from pdnav.cli.acf_train import NEG_DIR, POS_DIR
+from pdnav.cli.acf_train import NEG_DIR, POS_DIR, SCENE_DIR
 from pdnav.cli.options import ACF_MODEL_HELP, add_acf_model, add_verifier_model, shared_default
 
 log = logging.getLogger("pdnav.verifier")
@@ -22,8 +22,13 @@ DEFAULT_CACHE = Path("~/.cache/pdnav/verifier").expanduser()
 BACKBONE_DEFAULTS = {"lite0": (8, 6), "vgg16": (16, 5)}
 #: Training crops that calibrate the int8 export (seeded random sample of the training split).
 CALIBRATION_CROPS = 1000
-#: The MOT sequence the fused-mode rule is fitted on, under the shared data folder.
-FUSION_SEQUENCE = ("datasets", "mot15", "ETH-Bahnhof-first11")
+#: The data the fused-mode rule and paper mode's threshold are fitted on, under the shared data folder.
+FUSION_SETS = (("datasets", "pennfudan_partial"), ("datasets", "mot15", "ETH-Bahnhof-first11"))
+#: Short names for --sequence of `pdnav eval verifier` (under the shared data folder).
+SEQUENCE_NAMES = {"pennfudan": ("datasets", "pennfudan_partial"), "eth": FUSION_SETS[1],
+                  "stadtmitte": ("datasets", "mot15", "TUD-Stadtmitte"), "campus": ("datasets", "mot15", "TUD-Campus")}
+#: The toolbox model whose score scale paper mode's threshold of 40 is on.
+PAPER_REFERENCE = ("models", "toolbox", "AcfInriaDetector.mat")
 
 
 def register(groups: dict[str, argparse._SubParsersAction]) -> None:
@@ -56,16 +61,37 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
     p.add_argument("--min-score", type=float, default=-1.0, help="lowest ACF score mined")
     p.add_argument("--per-image", type=int, default=200, help="most negatives per image and per mirror")
     p.add_argument("--num-negatives", type=int, default=12500, help="negatives kept (the paper: 12552)")
+    p.add_argument("--positives", choices=("scenes", "crops"), default="scenes",
+                   help="scenes: boxed people of --scene-dir with mislocated-box negatives (the shipped recipe); "
+                        "crops: the INRIA 96x160 crops of --pos-dir and person-free negatives only")
+    p.add_argument("--scene-dir", default=shared_default(*SCENE_DIR),
+                   help="full scenes with VOC person boxes (the default is under $PDNAV_SHARED)")
+    p.add_argument("--scene-acf-model", default="default",
+                   help="scenes: the ACF detector whose mislocated proposals on the scenes become negatives; "
+                        "the same choices as --acf-model")
+    p.add_argument("--scene-proposals", type=int, default=None,
+                   help="scenes: mislocated ACF proposals kept per scene (best scores; each also mirrored); "
+                        "None = the shipped recipe's (SceneConfig in pdnav_core/verifier/scene_set.py)")
+    p.add_argument("--jitter-negatives", type=int, default=None,
+                   help="scenes: mislocated jittered boxes per boxed person (each also mirrored); None = the recipe's")
+    p.add_argument("--deform-copies", type=int, default=None,
+                   help="scenes: randomly deformed copies of each positive (each also mirrored); None = the recipe's")
+    p.add_argument("--min-height", type=float, default=None,
+                   help="scenes: smallest boxed person (px) used as a positive; None = the recipe's")
     p.add_argument("--pos-dir", default=shared_default(*POS_DIR),
-                   help="positive crops (the default is under $PDNAV_SHARED)")
+                   help="crops: positive crops (the default is under $PDNAV_SHARED)")
     p.add_argument("--neg-dir", default=shared_default(*NEG_DIR),
                    help="person-free images (the default is under $PDNAV_SHARED)")
     p.add_argument("--cache", default=str(DEFAULT_CACHE), help="training-set cache folder")
     p.add_argument("--out", default=None, help="checkpoint folder; None = <cache>/runs/<backbone>-<time>")
     p.add_argument("--save", default=None,
                    help="final weights file; None = <out>/verifier.pt (with --refit-fusion: WEIGHTS itself)")
-    p.add_argument("--fusion-seq", default=shared_default(*FUSION_SEQUENCE),
-                   help="MOT sequence to fit the fused-mode rule on (the default is under $PDNAV_SHARED)")
+    p.add_argument("--fusion-seq", action="append", default=None,
+                   help="MOT sequence or VOC scene folder to fit the fused-mode rule and paper mode's threshold on "
+                        "(repeatable); None = Penn-Fudan and ETH-Bahnhof-first11 under $PDNAV_SHARED")
+    p.add_argument("--paper-reference", default=shared_default(*PAPER_REFERENCE),
+                   help="ACF model whose score scale paper mode's threshold of 40 is on (the paper's: the toolbox "
+                        "INRIA model, under $PDNAV_SHARED); the threshold is moved to --acf-model's scale")
     p.add_argument("--no-fusion", action="store_true", help="do not fit the fused-mode rule")
     p.add_argument("--fusion-form", choices=("veto", "two-sided"), default="veto",
                    help="veto: the CNN can only lower ACF scores; two-sided: it can also raise them (see README)")
@@ -90,8 +116,10 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
     e.add_argument("--backend", choices=("torch", "int8"), default="torch",
                    help="torch: the .pt network; int8: its .int8.onnx export")
     e.add_argument("--sequence", default=None, metavar="SEQ",
-                   help="instead: ROC AUC of the ACF score and of the CNN logit among the ACF proposals of MOT "
-                        "sequence SEQ (pedestrian = IoU >= 0.5 with a ground-truth person)")
+                   help="instead: ROC AUC of the ACF score and of the CNN logit among the ACF proposals of SEQ "
+                        "(pedestrian = IoU >= 0.5 with a ground-truth person): a MOT sequence, a folder of scenes "
+                        "with VOC boxes (only proposals touching a box count) or one of "
+                        + ", ".join(SEQUENCE_NAMES) + " (under $PDNAV_SHARED)")
     add_acf_model(e, "with --sequence: the " + ACF_MODEL_HELP)
     e.set_defaults(func=cmd_eval)
 
@@ -113,7 +141,6 @@ def cmd_train(args: argparse.Namespace) -> int:
     import torch
     from tqdm import tqdm
 
-    from pdnav_core.verifier.dataset import BuildConfig, build_training_set, early_acf_detector
     from pdnav_core.verifier.network import NetConfig, save_checkpoint
     from pdnav_core.verifier.train import TrainConfig, evaluate, train_verifier
 
@@ -126,15 +153,10 @@ def cmd_train(args: argparse.Namespace) -> int:
     cfg = TrainConfig(epochs=args.epochs, batch=args.batch, lr=args.lr, momentum=args.momentum,
                       weight_decay=args.weight_decay, freeze=freeze if args.freeze is None else args.freeze,
                       seed=args.seed, train_subset=args.train_subset)
-    pos_dir, neg_dir = Path(args.pos_dir), Path(args.neg_dir)
-    build = BuildConfig(seed=args.seed, num_negatives=args.num_negatives, per_image=args.per_image,
-                        min_score=args.min_score)
-    detector, det_sha, det_desc = early_acf_detector(args.acf_model, args.mine_trees)
+    neg_dir = Path(args.neg_dir)
     cache = Path(args.cache).expanduser()
-    n_neg = len([p for p in neg_dir.rglob("*") if p.suffix.lower() in (".png", ".jpg", ".jpeg", ".bmp")])
     t0 = time.perf_counter()
-    with tqdm(total=n_neg, desc="mining negatives", disable=args.no_progress, leave=False) as bar:
-        data = build_training_set(pos_dir, neg_dir, detector, det_sha, build, cache, det_desc, progress=bar.update)
+    data, det_desc = _training_set(args, cache)
     t_data = time.perf_counter() - t0
     c = data.manifest["counts"]
     log.info("training set %s: %d positives, %d negatives (%d proposals found), train %d / val %d (%.1f s)",
@@ -142,7 +164,7 @@ def cmd_train(args: argparse.Namespace) -> int:
              c["val"], t_data)
     out = Path(args.out) if args.out else cache / "runs" / f"{args.backbone}-{time.strftime('%Y%m%d-%H%M%S')}"
     out.mkdir(parents=True, exist_ok=True)
-    meta: dict[str, Any] = {"trainset_key": data.manifest["key"], "trainset_counts": c,
+    meta: dict[str, Any] = {"trainset_key": data.manifest["key"], "trainset_counts": c, "positives": args.positives,
                             "mining_detector": det_desc, "command": " ".join(["pdnav"] + sys.argv[1:])}
     t0 = time.perf_counter()
     net, history = train_verifier(data, net_cfg, cfg, out, meta, progress=not args.no_progress)
@@ -155,6 +177,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     onnx_file = _export(net, data, save, CALIBRATION_CROPS, args.seed)
     if not args.no_fusion:
         meta["fusion"] = _fit_fusion(args, net, onnx_file, data.manifest, neg_dir)
+        meta["paper_threshold"] = _paper_threshold(args)
     meta["default_mode"] = args.default_mode if meta.get("fusion") else "paper"
     save_checkpoint(save, net, meta)
     record = dict(meta)
@@ -168,24 +191,74 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _training_set(args: argparse.Namespace, cache: Path) -> tuple[Any, Any]:
+    """The cached (or newly built) training set of ``--positives`` and a description of its mining detector(s)."""
+    from tqdm import tqdm
+
+    from pdnav_core.verifier.dataset import BuildConfig, build_training_set, early_acf_detector, list_images
+    from pdnav_core.verifier.scene_set import SceneConfig, build_scene_training_set, full_detector
+
+    neg_dir = Path(args.neg_dir)
+    build = BuildConfig(seed=args.seed, num_negatives=args.num_negatives, per_image=args.per_image,
+                        min_score=args.min_score)
+    detector, det_sha, det_desc = early_acf_detector(args.acf_model, args.mine_trees)
+    if args.positives == "crops":
+        with tqdm(total=len(list_images(neg_dir)), desc="mining negatives", disable=args.no_progress,
+                  leave=False) as bar:
+            data = build_training_set(Path(args.pos_dir), neg_dir, detector, det_sha, build, cache, det_desc,
+                                      progress=bar.update)
+        return data, det_desc
+    given = {k: getattr(args, k) for k in ("min_height", "deform_copies", "scene_proposals", "jitter_negatives")}
+    cfg = SceneConfig(free=build, **{k: v for k, v in given.items() if v is not None})
+    scene_det, scene_sha, scene_desc = full_detector(args.scene_acf_model)
+    scene_dir = Path(args.scene_dir)
+    total = len(list_images(neg_dir)) + len(list_images(scene_dir)) // 2
+    with tqdm(total=total, desc="scenes and negatives", disable=args.no_progress, leave=False) as bar:
+        data = build_scene_training_set(scene_dir, neg_dir, detector, scene_det, (det_sha, scene_sha), cfg, cache,
+                                        (det_desc, scene_desc), progress=bar.update)
+    return data, {"person_free": det_desc, "scenes": scene_desc}
+
+
 def _fit_fusion(args: argparse.Namespace, net: Any, int8_file: Path, manifest: dict[str, Any],
                 neg_dir: Path) -> dict[str, Any]:
     """Fit the fused-mode rule with the full ACF model (the one ``pdnav detect`` uses) on the fitting sequence
     and the validation split's person-free images, on the logits of the int8 export that inference runs."""
-    from pdnav_core.verifier.calibrate import fit_fusion_on_sequence
-    from pdnav_core.verifier.dataset import early_acf_detector
+    from pdnav_core.verifier.calibrate import fit_fusion_on_sequences
     from pdnav_core.verifier.runtime import OnnxRunner
+    from pdnav_core.verifier.scene_set import full_detector
     from pdnav_core.verifier.verifier import Verifier
 
-    seq = Path(args.fusion_seq)
-    full_acf = early_acf_detector(args.acf_model, 0)[0]
+    full_acf = full_detector(args.acf_model)[0]
     images = [neg_dir / name for name in manifest.get("val_negative_images", [])]
     verifier = Verifier(net, {}, runner=OnnxRunner(int8_file, threads=args.threads))
-    rule = fit_fusion_on_sequence(full_acf, verifier.logits, seq, images, veto=args.fusion_form == "veto")
+    rule = fit_fusion_on_sequences(full_acf, verifier.logits, _fusion_sets(args), images,
+                                   veto=args.fusion_form == "veto")
     log.info("fusion rule (fitted on %s, %d pos / %d neg, leave-one-out log-loss ACF %.4f / ACF+CNN %.4f): "
              "fused = acf + %.3f * %s", rule.source, rule.n_pos, rule.n_neg, *(rule.loo_logloss or (0, 0)),
              rule.cnn_weight, "min(logit, 0)" if rule.veto else "logit")
     return rule.to_dict()
+
+
+def _fusion_sets(args: argparse.Namespace) -> list[Path]:
+    return [Path(p) for p in (args.fusion_seq or [shared_default(*parts) for parts in FUSION_SETS])]
+
+
+def _paper_threshold(args: argparse.Namespace) -> dict[str, Any]:
+    """Paper mode's threshold on --acf-model's scale: the one that keeps the share of matched proposals (people
+    >= 100 px, the toolbox model's smallest) that a score of 40 keeps with the reference model, on the fitting data."""
+    from pdnav_core.acf import load_detector
+    from pdnav_core.verifier.calibrate import equivalent_threshold, matched_scores
+    from pdnav_core.verifier.verifier import PAPER_THRESHOLD
+
+    sets = _fusion_sets(args)
+    ref = matched_scores(load_detector(args.paper_reference), sets, 100.0)
+    own = matched_scores(load_detector(args.acf_model), sets, 100.0)
+    value, share = equivalent_threshold(ref, own, PAPER_THRESHOLD)
+    log.info("paper-mode threshold: %.2f on %s keeps %.1f%% of the matched proposals, as %.0f on %s",
+             value, args.acf_model, 100 * share, PAPER_THRESHOLD, args.paper_reference)
+    return {"value": value, "reference": str(args.paper_reference), "reference_threshold": PAPER_THRESHOLD,
+            "kept_share": share, "matched": [int(len(ref)), int(len(own))], "acf_model": str(args.acf_model),
+            "source": " + ".join(p.name for p in sets)}
 
 
 def _refit_fusion(args: argparse.Namespace) -> int:
@@ -199,12 +272,13 @@ def _refit_fusion(args: argparse.Namespace) -> int:
     save = Path(args.save) if args.save else src
     onnx_file = _export(net, data, save, CALIBRATION_CROPS, args.seed)  # (re)made: the fit uses its logits
     meta["fusion"] = _fit_fusion(args, net, onnx_file, data.manifest, neg_dir)
+    meta["paper_threshold"] = _paper_threshold(args)
     meta["fusion_acf_model"] = str(args.acf_model)
     meta["default_mode"] = args.default_mode
     save_checkpoint(save, net, meta)
     src_log = _log_path(src)
     record = json.loads(src_log.read_text()) if src_log.is_file() else {}
-    record.update(fusion=meta["fusion"], fusion_acf_model=meta["fusion_acf_model"], default_mode=args.default_mode,
+    record.update(fusion=meta["fusion"], paper_threshold=meta["paper_threshold"], fusion_acf_model=meta["fusion_acf_model"], default_mode=args.default_mode,
                   weights=str(save), int8=str(onnx_file), refit_command=" ".join(["pdnav"] + sys.argv[1:]))
     _log_path(save).write_text(json.dumps(record, indent=2, default=str))
     print(json.dumps({"weights": str(save), "fusion": meta["fusion"]}))
@@ -295,9 +369,10 @@ def _eval_on_sequence(args: argparse.Namespace) -> int:
     from pdnav_core.verifier.train import roc_auc
     from pdnav_core.verifier.verifier import load_verifier
 
+    seq = Path(shared_default(*SEQUENCE_NAMES[args.sequence])) if args.sequence in SEQUENCE_NAMES else Path(args.sequence)
     verifier = load_verifier(args.verifier_model, mode="paper", backend=args.backend)
-    acf, logits, labels = labelled_proposals(load_detector(args.acf_model), verifier.logits, Path(args.sequence))
-    res = {"sequence": str(args.sequence), "proposals": int(len(labels)), "pedestrians": int(labels.sum()),
+    acf, logits, labels = labelled_proposals(load_detector(args.acf_model), verifier.logits, seq)
+    res = {"sequence": str(seq), "proposals": int(len(labels)), "pedestrians": int(labels.sum()),
            "auc_acf_score": roc_auc(acf, labels), "auc_cnn_logit": roc_auc(logits, labels), "backend": verifier.backend}
     print(json.dumps(res))
     return 0

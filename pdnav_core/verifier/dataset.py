@@ -229,13 +229,18 @@ def build_training_set(
     }
     data = TrainingSet(crops, labels, is_val, manifest)
     if folder:
-        folder.mkdir(parents=True, exist_ok=True)
-        tmp = folder / "data.tmp.npz"
-        np.savez(tmp, crops=crops, labels=labels, is_val=is_val)
-        tmp.replace(folder / "data.npz")
-        (folder / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True))
-        log.info("verifier training set cached in %s", folder)
+        save_cached(folder, data)
     return data
+
+
+def save_cached(folder: Path, data: TrainingSet) -> None:
+    """Write ``data`` as ``folder/data.npz`` (atomically) + ``manifest.json``, the layout :func:`load_cached` reads."""
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp = folder / "data.tmp.npz"
+    np.savez(tmp, crops=data.crops, labels=data.labels, is_val=data.is_val)
+    tmp.replace(folder / "data.npz")
+    (folder / "manifest.json").write_text(json.dumps(data.manifest, indent=2, sort_keys=True))
+    log.info("verifier training set cached in %s", folder)
 
 
 def early_acf_detector(spec: str | Path, n_trees: int) -> tuple[Detector, str, str]:

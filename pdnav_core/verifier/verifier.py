@@ -2,8 +2,10 @@
 
 Modes (``verify``):
 
-* ``paper``: proposals with an ACF score below ``threshold`` (default 40, as in the paper) are dropped without
-  running the CNN; the rest are kept only if the CNN says pedestrian (p > 0.5), with their ACF score unchanged.
+* ``paper``: proposals with an ACF score below ``threshold`` are dropped without running the CNN; the rest are
+  kept only if the CNN says pedestrian (p > 0.5), with their ACF score unchanged. The default threshold is the
+  paper's 40 moved to the ACF model's score scale, as stored with the weights (``paper_threshold``, fitted by
+  ``pdnav train verifier``: :func:`pdnav_core.verifier.calibrate.equivalent_threshold`), else 40.
 * ``fused``: the CNN scores every proposal and each gets the fused score of :mod:`pdnav_core.verifier.fusion`
   (ACF units); proposals below ``threshold`` are dropped (default: none, the full ranking is kept, as ACF alone
   keeps everything above its cascade threshold).
@@ -60,6 +62,7 @@ class Verifier:
         if self.mode not in MODES:
             raise ConfigError(f"verifier mode must be one of {', '.join(MODES)}, got {self.mode!r}")
         self.threshold = threshold
+        self.paper_threshold = float(self.meta.get("paper_threshold", {}).get("value", PAPER_THRESHOLD))
         self.fusion = FusionRule.from_dict(self.meta["fusion"]) if self.meta.get("fusion") else None
         if self.mode == "fused" and self.fusion is None:
             raise ModelFormatError("this verifier checkpoint has no fusion rule, so mode 'fused' is unavailable")
@@ -112,7 +115,7 @@ class Verifier:
         thr = self.threshold if threshold is None else threshold
         boxes = _check_boxes(boxes)
         if mode == "paper":
-            thr = PAPER_THRESHOLD if thr is None else thr
+            thr = self.paper_threshold if thr is None else thr
             cand = boxes[boxes[:, 4] >= thr]
             out = cand[self.logits(rgb, cand) > 0.0] if len(cand) else cand
         elif mode == "fused":
