@@ -46,7 +46,8 @@ prior-laden floor point and covariance still serve gating and association.
 
 A box left without a range cue (both rows dropped), whose fit leaves the camera's front, or whose position
 std exceeds ``max_position_std`` is invalid. The Gauss-Newton steps run box by box in numba (``_gauss_newton``,
-4x4 normal equations solved by Cholesky), the tracker's hot path.
+4x4 normal equations solved by Cholesky), and so does the read-out of each fit (``_summarise``: covariance, validity,
+likelihood information): the tracker's hot path.
 """
 
 from __future__ import annotations
@@ -151,32 +152,71 @@ def fuse_foot_and_height(
     theta = np.column_stack([start, np.full(n, prior.mean), np.zeros(n)])
     theta, info, front = _gauss_newton(theta, nb, nt[:, 1].copy(), wts, np.ascontiguousarray(world_from_cam.rotation.T),
                                        np.asarray(c, dtype=np.float64), float(prior.mean), int(prior.iterations))
-    ok = (np.linalg.det(info) > 0) & front & (cues.foot | cues.top) & np.all(np.isfinite(theta), axis=1)
-    cov = np.full((n, 4, 4), np.nan)
-    cov[ok] = np.linalg.inv(info[ok])
-    pos_cov = cov[:, :2, :2]
-    with np.errstate(invalid="ignore"):
-        big = np.nan_to_num(np.linalg.eigvalsh(np.where(ok[:, None, None], pos_cov, np.eye(2)))[:, -1], nan=np.inf)
-        dist = np.linalg.norm(theta[:, :2] - c[:2], axis=1)
-    valid = ok & (big <= prior.max_position_std**2) & (dist <= noise.max_range)
-    xy = np.where(valid[:, None], theta[:, :2], np.nan)
-    lik, lik_vec = _likelihood_information(theta, info, prior)
-    return FloorPoints(xy=xy, cov=np.where(valid[:, None, None], pos_cov, np.nan), valid=valid,
-                       height=np.where(valid, theta[:, 2], np.nan), info=np.where(valid[:, None, None], lik, np.nan),
-                       info_vector=np.where(valid[:, None], lik_vec, np.nan))
+    usable = front & (cues.foot | cues.top)
+    valid, pos_cov, lik, lik_vec = _summarise(theta, info, usable, np.asarray(c[:2], dtype=np.float64),
+                                              float(prior.max_position_std**2), float(noise.max_range),
+                                              float(prior.mean), float(1 / prior.std**2))
+    nan = np.nan
+    return FloorPoints(xy=np.where(valid[:, None], theta[:, :2], nan), cov=np.where(valid[:, None, None], pos_cov, nan),
+                       valid=valid, height=np.where(valid, theta[:, 2], nan), info=np.where(valid[:, None, None], lik, nan),
+                       info_vector=np.where(valid[:, None], lik_vec, nan))
 
 
-def _likelihood_information(theta: np.ndarray, info: np.ndarray, prior: HeightPrior) -> tuple[np.ndarray, np.ndarray]:
-    """What the box says about ``(x, y, H)`` without the height prior: the fit's information ``J^T R^-1 J`` at θ̂
-    less the prior's, its vector ``I θ̂`` less ``H0 / σ_H²``, and the row offset δ marginalised (Schur complement)."""
-    big = info.copy()
-    big[:, 2, 2] -= 1 / prior.std**2
-    vec = np.einsum("nij,nj->ni", info, theta)
-    vec[:, 2] -= prior.mean / prior.std**2
-    b = big[:, :3, 3]
-    d = big[:, 3, 3]
-    lik = big[:, :3, :3] - b[:, :, None] * b[:, None, :] / d[:, None, None]
-    return lik, vec[:, :3] - b * (vec[:, 3] / d)[:, None]
+@numba.njit(cache=True)
+def _summarise(theta: np.ndarray, info: np.ndarray, usable: np.ndarray, c2: np.ndarray, max_var: float,
+               max_range: float, h0: float, prior_info: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per box: valid (usable, information positive definite, finite, position variance <= ``max_var``, within
+    ``max_range`` of the camera), the floor covariance (the top-left 2×2 of ``info^-1``), and what the box says about
+    ``(x, y, H)`` without the height prior: the fit's information ``J^T R^-1 J`` at θ̂ less the prior's, its vector
+    ``I θ̂`` less ``H0 / σ_H²``, with the row offset δ marginalised (Schur complement)."""
+    n = theta.shape[0]
+    valid = np.zeros(n, dtype=np.bool_)
+    pos_cov = np.zeros((n, 2, 2))
+    lik = np.zeros((n, 3, 3))
+    lik_vec = np.zeros((n, 3))
+    for i in range(n):
+        a = info[i]
+        th = theta[i]
+        cov = _spd_inverse(a)
+        p00, p01, p11 = cov[0, 0], cov[0, 1], cov[1, 1]
+        big = 0.5 * (p00 + p11) + np.sqrt(0.25 * (p00 - p11) ** 2 + p01 * p01)
+        dist = np.sqrt((th[0] - c2[0]) ** 2 + (th[1] - c2[1]) ** 2)
+        finite = np.isfinite(th[0]) and np.isfinite(th[1]) and np.isfinite(th[2]) and np.isfinite(th[3])
+        valid[i] = usable[i] and finite and big <= max_var and dist <= max_range
+        pos_cov[i, 0, 0], pos_cov[i, 0, 1], pos_cov[i, 1, 0], pos_cov[i, 1, 1] = p00, p01, cov[1, 0], p11
+        vec = a @ th
+        vec[2] -= h0 * prior_info
+        d = a[3, 3]
+        for p in range(3):
+            bp = a[p, 3]
+            lik_vec[i, p] = vec[p] - bp * vec[3] / d
+            for q in range(3):
+                lik[i, p, q] = a[p, q] - (prior_info if p == q == 2 else 0.0) - bp * a[q, 3] / d
+    return valid, pos_cov, lik, lik_vec
+
+
+@numba.njit(cache=True)
+def _spd_inverse(a: np.ndarray) -> np.ndarray:
+    """The inverse of a symmetric positive definite (4, 4) matrix by Cholesky; all NaN when it is not one."""
+    ll = np.zeros((4, 4))
+    out = np.full((4, 4), np.nan)
+    if not _cholesky(a, ll, 0.0):
+        return out
+    inv_l = np.zeros((4, 4))  # L^-1, lower triangular
+    for j in range(4):
+        inv_l[j, j] = 1.0 / ll[j, j]
+        for i in range(j + 1, 4):
+            v = 0.0
+            for k in range(j, i):
+                v -= ll[i, k] * inv_l[k, j]
+            inv_l[i, j] = v / ll[i, i]
+    for i in range(4):  # A^-1 = L^-T L^-1
+        for j in range(4):
+            v = 0.0
+            for k in range(max(i, j), 4):
+                v += inv_l[k, i] * inv_l[k, j]
+            out[i, j] = v
+    return out
 
 
 @numba.njit(cache=True)
@@ -226,20 +266,29 @@ def _normal_equations(jac: np.ndarray, res: np.ndarray, w: np.ndarray, a: np.nda
 
 
 @numba.njit(cache=True)
-def _cholesky_step(a: np.ndarray, g: np.ndarray, th: np.ndarray) -> None:
-    """th += a^-1 g for a symmetric positive definite a (4, 4), by Cholesky; left alone when a is singular."""
-    ll = np.zeros((4, 4))
+def _cholesky(a: np.ndarray, ll: np.ndarray, rel_tol: float) -> bool:
+    """Fill ``ll`` with the lower Cholesky factor of a symmetric (4, 4) ``a``; False (not positive definite) where a
+    pivot is not above ``rel_tol`` times its diagonal entry (or is NaN)."""
     for i in range(4):
         for j in range(i + 1):
             v = a[i, j]
             for k in range(j):
                 v -= ll[i, k] * ll[j, k]
             if i == j:
-                if v <= 1e-12 * abs(a[i, i]) or v <= 0.0:
-                    return
+                if not v > rel_tol * abs(a[i, i]):
+                    return False
                 ll[i, i] = np.sqrt(v)
             else:
                 ll[i, j] = v / ll[j, j]
+    return True
+
+
+@numba.njit(cache=True)
+def _cholesky_step(a: np.ndarray, g: np.ndarray, th: np.ndarray) -> None:
+    """th += a^-1 g for a symmetric positive definite a (4, 4), by Cholesky; left alone when a is singular."""
+    ll = np.zeros((4, 4))
+    if not _cholesky(a, ll, 1e-12):
+        return
     y = np.zeros(4)
     for i in range(4):
         v = g[i]
