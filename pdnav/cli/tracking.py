@@ -7,7 +7,10 @@ import json
 import logging
 from pathlib import Path
 
-from pdnav.cli.options import ACF_MODEL_HELP, add_acf_model, add_input, add_verifier_options, load_verifier_of
+from pdnav.cli.options import (ACF_MODEL_HELP, add_acf_model, add_input, add_verifier_options, load_verifier_of,
+                               shared_default)
+
+FOOT_DEFAULT = "default"
 
 log = logging.getLogger(__name__)
 
@@ -35,6 +38,11 @@ def register(groups: dict) -> None:
     p.add_argument("--measurement", choices=("foot", "foot_height"), default="foot",
                    help="floor measurement: the foot point alone, or fused with the box height and a person-height "
                         "prior (pdnav_core.geometry.height_prior)")
+    p.add_argument("--foot-model", default=FOOT_DEFAULT,
+                   help="floor tracking: foot-row refinement, a CNN that moves each box's bottom onto the feet "
+                        "before it is projected (pdnav_core.tracking.foot_refine): 'default' (shipped), a .pt from "
+                        "pdnav train foot, or 'none'; the bottom is then put where MOTChallenge's annotators put it "
+                        "(presets.MOT_FOOT_CONVENTION)")
     p.add_argument("--min-score", type=float, default=None,
                    help="ignore detections scoring below this; None = the MOT preset's ACF threshold")
     p.add_argument("--fps", type=float, default=None, help="frame rate; None = seqinfo.ini frameRate, else 25")
@@ -54,6 +62,27 @@ def register(groups: dict) -> None:
     e.add_argument("--world", type=float, metavar="METRES", default=None,
                    help="match people by floor position (world columns 8, 9) within this distance instead of boxes")
     e.set_defaults(func=_eval)
+
+    tf = groups["train"].add_parser(
+        "foot", help="the foot-row refinement CNN (pdnav track --foot-model)",
+        description="Train the foot-row refinement CNN on annotated people (Pascal VOC XML beside each image): "
+                    "jittered copies of every untruncated box, target the true bottom row "
+                    "(pdnav_core.tracking.foot_refine).")
+    tf.add_argument("--scenes", nargs="+", default=[shared_default("datasets", "inria", "train_pos_full")],
+                    help="folders of images with VOC .xml annotations")
+    tf.add_argument("--out", required=True, help="model file to write (.pt)")
+    tf.add_argument("--epochs", type=int, default=None, help="training epochs; None = the recipe's (TrainConfig)")
+    tf.add_argument("--seed", type=int, default=None, help="seed of the jitter and the training; None = the recipe's")
+    tf.set_defaults(func=_train_foot)
+    ef = groups["eval"].add_parser(
+        "foot", help="bottom-row error of jittered annotated boxes before and after foot-row refinement",
+        description="Jitter every untruncated person box of VOC-annotated scenes as a detector errs, and report the "
+                    "bottom-row error (in box heights) before and after the foot-row refinement.")
+    ef.add_argument("--scenes", nargs="+", default=[shared_default("datasets", "pennfudan_partial")],
+                    help="folders of images with VOC .xml annotations (not the training scenes)")
+    ef.add_argument("--foot-model", default=FOOT_DEFAULT, help="'default' (shipped) or a .pt from pdnav train foot")
+    ef.add_argument("--seed", type=int, default=1, help="seed of the jitter")
+    ef.set_defaults(func=_eval_foot)
 
     c = groups["top"].add_parser(
         "calib", help="make a camera calibration file: fit one to point pairs, or import a Tsai one",
@@ -85,13 +114,26 @@ def _sequence(path: str):
 
 
 def _detections(args: argparse.Namespace):
-    """Yield (frame, boxes (n, 5)) for every frame, from --det or from the project's detector."""
+    """Yield (frame, boxes (n, 5)) for every frame, from --det or from the project's detector; for floor tracking
+    with a --foot-model, with the boxes' bottoms refined on the frame's image."""
     import numpy as np
 
+    from pdnav_core.io.frames import open_source
+    from pdnav_core.tracking.presets import MOT_FOOT_CONVENTION
+
+    refiner = None
+    if not args.image_plane and args.foot_model != "none":
+        from pdnav_core.tracking.foot_refine import load_foot_refiner
+
+        refiner = load_foot_refiner(args.foot_model)
     if args.det:
         from pdnav_core.io.mot import read_detections
 
         dets = read_detections(args.det)
+        if refiner is not None:
+            for frame, rgb in open_source(args.input).frames():
+                yield frame, refiner.refine(rgb, dets.get(frame, np.zeros((0, 5))), MOT_FOOT_CONVENTION)
+            return
         seq = _sequence(args.input)
         n_frames = (seq.frame_count() if seq is not None else None) or 0
         last = max([n_frames, *dets.keys()]) if dets or n_frames else 0
@@ -99,7 +141,6 @@ def _detections(args: argparse.Namespace):
             yield frame, dets.get(frame, np.zeros((0, 5)))
         return
     from pdnav_core.acf import load_detector
-    from pdnav_core.io.frames import open_source
 
     detector = load_detector(args.acf_model)
     verifier = load_verifier_of(args)
@@ -107,7 +148,8 @@ def _detections(args: argparse.Namespace):
         boxes = detector.detect(rgb)
         if verifier is not None:
             boxes = verifier.verify(rgb, boxes)
-        yield frame, np.asarray(boxes, dtype=np.float64).reshape(-1, 5)
+        boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 5)
+        yield frame, boxes if refiner is None else refiner.refine(rgb, boxes, MOT_FOOT_CONVENTION)
 
 
 def _track(args: argparse.Namespace) -> int:
@@ -143,7 +185,7 @@ def _track(args: argparse.Namespace) -> int:
         cam = args.camera or (next(iter(cals)) if len(cals) == 1 else None)
         if cam not in cals:
             raise ConfigError(f"--camera must name one of {sorted(cals)}")
-        params = mot_world_params(args.association, args.min_score, args.measurement)
+        params = mot_world_params(args.association, args.min_score, args.measurement, args.foot_model != "none")
         res = track_world_sequence(_detections(args), cals, cam, params, fps, coast)
         if res.rejections:
             log.info("rejections: %s", dict(res.rejections))
@@ -204,4 +246,34 @@ def _import_tsai(args: argparse.Namespace) -> int:
     print(f"{args.camera}: fx {cam.fx:.1f} fy {cam.fy:.1f} px, {cam.distortion.size} distortion coefficients, "
           f"camera at ({c[0]:.2f}, {c[1]:.2f}, {c[2]:.2f}) m; distortion fit residual max {conv.max_residual_px:.3f} "
           f"px, RMS {conv.rms_residual_px:.3f} px; wrote {args.out}")
+    return 0
+
+
+def _scene_pairs(folders: list[str]) -> list:
+    from pdnav_core.acf.scenes import annotated_scenes
+
+    return [pair for f in folders for pair in annotated_scenes(Path(f))]
+
+
+def _train_foot(args: argparse.Namespace) -> int:
+    from pdnav_core.tracking.foot_refine import TrainConfig, scene_samples, train
+
+    given = {k: v for k, v in (("epochs", args.epochs), ("seed", args.seed)) if v is not None}
+    cfg = TrainConfig(**given)
+    crops, targets = scene_samples(_scene_pairs(args.scenes), cfg.jitter, cfg.seed)
+    print(f"{len(targets)} training crops (bottom-row offset std {targets.std():.4f} box heights)")
+    refiner = train(crops, targets, cfg)
+    refiner.header["scenes"] = [Path(f).name for f in args.scenes]
+    refiner.save(args.out)
+    print(f"wrote {args.out}")
+    return 0
+
+
+def _eval_foot(args: argparse.Namespace) -> int:
+    from pdnav_core.tracking.foot_refine import load_foot_refiner, scene_errors
+
+    r = scene_errors(load_foot_refiner(args.foot_model), _scene_pairs(args.scenes), seed=args.seed)
+    print(f"{r['boxes']} boxes: bottom-row error std {r['before_std']:.4f} -> {r['after_std']:.4f} box heights "
+          f"(mean {r['before_mean']:+.4f} -> {r['after_mean']:+.4f})")
+    print(json.dumps({k: round(v, 5) for k, v in r.items()}))
     return 0

@@ -43,17 +43,30 @@ def mot_image_params(association: str = "nn", min_score: float | None = None) ->
 
 MOT_WORLD_FLOOR_NOISE = FloorNoise(height_frac=0.08)
 """Foot-row noise for the project's own detections (8% of the box height) at MOT frame rates."""
+MOT_FOOT_CONVENTION = -0.012
+"""Where MOTChallenge's TUD annotators put a box's bottom relative to the lowest foot point (the foot refinement's
+target, as VOC training boxes mark it), in box heights: the median over TUD-Campus's matched detections, refined
+(``scripts/foot_refine_study.py``, ``results/foot_refine_study.json``); TUD-Stadtmitte did not inform it."""
+
+
+MOT_WORLD_REFINED_NOISE = FloorNoise(height_frac=0.02)
+"""Foot-row noise of boxes whose bottoms the foot refinement moved (``pdnav_core.tracking.foot_refine``)."""
+MOT_WORLD_REFINED_ACCEL = 0.5
+"""Walker acceleration std (m/s²) with refined boxes: with less foot-row noise, a stiffer motion model pays."""
 
 
 def mot_world_params(association: str = "nn", min_score: float | None = None,
-                     measurement: str = "foot") -> WorldTrackerParams:
+                     measurement: str = "foot", refined: bool = False) -> WorldTrackerParams:
     """World-frame parameters for 25 fps pedestrian sequences (offline: no reorder window); the MOT confirmation
-    and deletion rules of the WorldTrackerParams defaults, a wider foot-row noise and position limit."""
+    and deletion rules of the WorldTrackerParams defaults, a wider foot-row noise and position limit. ``refined``:
+    for boxes whose bottoms the foot refinement moved (``pdnav track`` by default), a smaller foot-row noise and
+    acceleration."""
     return WorldTrackerParams(
         association=association,  # type: ignore[arg-type]
         min_score=MOT_MIN_SCORE if min_score is None else min_score,
         reorder_window_s=0.0,
-        floor_noise=MOT_WORLD_FLOOR_NOISE,
+        floor_noise=MOT_WORLD_REFINED_NOISE if refined else MOT_WORLD_FLOOR_NOISE,
+        accel_std=MOT_WORLD_REFINED_ACCEL if refined else WorldTrackerParams.accel_std,
         max_position_std=3.0,
         measurement=measurement,  # type: ignore[arg-type]
     )
