@@ -45,9 +45,9 @@ takes from each box only what the rows say, the likelihood information of ``(x, 
 prior-laden floor point and covariance still serve gating and association.
 
 A box left without a range cue (both rows dropped), whose fit leaves the camera's front, or whose position
-std exceeds ``max_position_std`` is invalid. The Gauss-Newton steps run box by box in numba (``_gauss_newton``,
-4x4 normal equations solved by Cholesky), and so does the read-out of each fit (``_summarise``: covariance, validity,
-likelihood information): the tracker's hot path.
+std exceeds ``max_position_std`` is invalid. Per box, in numba (the tracker's hot path): the start and weights
+(``_start_and_weights``), the Gauss-Newton steps (``_gauss_newton``, 4x4 normal equations solved by Cholesky) and the
+read-out of each fit (``_summarise``: covariance, validity, likelihood information).
 """
 
 from __future__ import annotations
@@ -134,24 +134,13 @@ def fuse_foot_and_height(
     fu = b[:, 0] + 0.5 * b[:, 2]
     obs = camera.rays(np.vstack([np.column_stack([fu, b[:, 1] + b[:, 3]]), np.column_stack([fu, b[:, 1]])]))
     nb, nt = obs[:n, :2], obs[n:, :2]
-    var_u = (noise.pixel_sigma**2 + (noise.width_frac * b[:, 2]) ** 2 + cues.extra_u_var) / camera.fx**2
-    var_v = (noise.pixel_sigma**2 + (noise.height_frac * b[:, 3]) ** 2) / camera.fy**2
-    wts = np.column_stack([1 / var_u, np.where(cues.foot, 1 / var_v, 0.0), np.where(cues.top, 1 / var_v, 0.0),
-                           np.full(n, 1 / prior.std**2), np.full(n, 1 / max(prior.pitch_std, 1e-9) ** 2)])
-    # start: at the foot point's floor hit where the foot row holds (close for any tilt: the fit then converges in a
-    # few steps), else along the foot pixel's bearing at the range the box height implies for a level camera
-    dirs = obs[:n] @ world_from_cam.rotation.T
-    c = world_from_cam.translation
-    bearing = dirs[:, :2] / np.maximum(np.linalg.norm(dirs[:, :2], axis=1, keepdims=True), 1e-12)
-    rng0 = camera.fy * prior.mean / np.maximum(b[:, 3], 1.0)
-    start = c[:2] + rng0[:, None] * bearing
-    hit = (dirs[:, 2] < -1e-6) & (c[2] > 0)
-    s_hit = np.where(hit, -c[2] / np.where(hit, dirs[:, 2], -1.0), 0.0)
-    use_hit = hit & cues.foot & (s_hit * np.linalg.norm(dirs[:, :2], axis=1) <= noise.max_range)
-    start = np.where(use_hit[:, None], c[:2] + s_hit[:, None] * dirs[:, :2], start)
-    theta = np.column_stack([start, np.full(n, prior.mean), np.zeros(n)])
+    c = np.asarray(world_from_cam.translation, dtype=np.float64)
+    theta, wts = _start_and_weights(b, obs[:n], cues.foot, cues.top, cues.extra_u_var,
+                                    np.ascontiguousarray(world_from_cam.rotation), c,
+                                    np.array([camera.fx, camera.fy, noise.pixel_sigma, noise.width_frac, noise.height_frac,
+                                              noise.max_range, prior.mean, prior.std, max(prior.pitch_std, 1e-9)]))
     theta, info, front = _gauss_newton(theta, nb, nt[:, 1].copy(), wts, np.ascontiguousarray(world_from_cam.rotation.T),
-                                       np.asarray(c, dtype=np.float64), float(prior.mean), int(prior.iterations))
+                                       c, float(prior.mean), int(prior.iterations))
     usable = front & (cues.foot | cues.top)
     valid, pos_cov, lik, lik_vec = _summarise(theta, info, usable, np.asarray(c[:2], dtype=np.float64),
                                               float(prior.max_position_std**2), float(noise.max_range),
@@ -160,6 +149,40 @@ def fuse_foot_and_height(
     return FloorPoints(xy=np.where(valid[:, None], theta[:, :2], nan), cov=np.where(valid[:, None, None], pos_cov, nan),
                        valid=valid, height=np.where(valid, theta[:, 2], nan), info=np.where(valid[:, None, None], lik, nan),
                        info_vector=np.where(valid[:, None], lik_vec, nan))
+
+
+@numba.njit(cache=True)
+def _start_and_weights(b: np.ndarray, rays: np.ndarray, foot: np.ndarray, top: np.ndarray, extra_u_var: np.ndarray,
+                       rot: np.ndarray, c: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per box ``(x, y, w, h)``: the fit's start θ0 (n, 4) and the cue weights diag(R^-1) (n, 5). ``rays`` (n, 3)
+    are the foot pixels' camera rays, ``rot``/``c`` the world←camera rotation and centre, ``k`` = fx, fy, pixel
+    sigma, width and height fractions, max range, H0, σ_H, σ_δ. The start is the foot point's floor hit where the
+    foot row holds (close for any tilt: the fit then converges in a few steps), else along the foot pixel's bearing
+    at the range the box height implies for a level camera."""
+    fx, fy, sig, wf, hf, max_range, h0, std_h, std_d = k
+    n = b.shape[0]
+    theta = np.zeros((n, 4))
+    wts = np.zeros((n, 5))
+    for i in range(n):
+        var_u = (sig * sig + (wf * b[i, 2]) ** 2 + extra_u_var[i]) / (fx * fx)
+        var_v = (sig * sig + (hf * b[i, 3]) ** 2) / (fy * fy)
+        wts[i, 0] = 1.0 / var_u
+        wts[i, 1] = 1.0 / var_v if foot[i] else 0.0
+        wts[i, 2] = 1.0 / var_v if top[i] else 0.0
+        wts[i, 3] = 1.0 / (std_h * std_h)
+        wts[i, 4] = 1.0 / (std_d * std_d)
+        d0 = rot[0, 0] * rays[i, 0] + rot[0, 1] * rays[i, 1] + rot[0, 2] * rays[i, 2]
+        d1 = rot[1, 0] * rays[i, 0] + rot[1, 1] * rays[i, 1] + rot[1, 2] * rays[i, 2]
+        d2 = rot[2, 0] * rays[i, 0] + rot[2, 1] * rays[i, 1] + rot[2, 2] * rays[i, 2]
+        horiz = np.sqrt(d0 * d0 + d1 * d1)
+        s_hit = -c[2] / d2 if (d2 < -1e-6 and c[2] > 0) else -1.0
+        if s_hit > 0 and foot[i] and s_hit * horiz <= max_range:
+            theta[i, 0], theta[i, 1] = c[0] + s_hit * d0, c[1] + s_hit * d1
+        else:
+            rng0 = fy * h0 / max(b[i, 3], 1.0) / max(horiz, 1e-12)
+            theta[i, 0], theta[i, 1] = c[0] + rng0 * d0, c[1] + rng0 * d1
+        theta[i, 2] = h0
+    return theta, wts
 
 
 @numba.njit(cache=True)
