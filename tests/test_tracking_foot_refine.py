@@ -100,3 +100,31 @@ def test_shipped_model_reduces_the_bottom_row_error_on_penn_fudan(shared):
     r = fr.scene_errors(fr.load_foot_refiner("default"), scenes)
     assert r["boxes"] > 200
     assert r["after_std"] < 0.85 * r["before_std"] and abs(r["after_mean"]) < 0.01
+
+
+def test_shipped_model_undoes_moved_bottoms_on_tud_stadtmitte(shared):
+    """Ground-truth boxes of TUD-Stadtmitte (not training data) with their bottoms moved by ±5% of the height, as
+    the detector's wrong pyramid scales do: the refined bottoms (with the TUD annotators' convention, measured on
+    TUD-Campus) lie much nearer the true ones."""
+    from pdnav_core.io.frames import read_image
+    from pdnav_core.tracking.presets import MOT_FOOT_CONVENTION
+    from tests.conftest import require_path
+
+    seq = require_path(shared / "datasets" / "mot15" / "TUD-Stadtmitte")
+    gt = np.loadtxt(seq / "gt" / "gt.txt", delimiter=",")
+    model = fr.load_foot_refiner("default")
+    rng = np.random.default_rng(0)
+    before, after = [], []
+    for f in range(1, 180, 12):
+        g = gt[gt[:, 0] == f, 2:6]
+        g = g[g[:, 1] + g[:, 3] < 470]  # feet in the image
+        moved = g.copy()
+        moved[:, 3] *= 1 + rng.choice([-0.05, 0.05], len(g))
+        out = model.refine(read_image(seq / "img1" / f"{f:06d}.jpg"), moved, MOT_FOOT_CONVENTION)
+        np.testing.assert_array_equal(out[:, :3], moved[:, :3])
+        true_bottom = g[:, 1] + g[:, 3]
+        before.append((moved[:, 1] + moved[:, 3] - true_bottom) / g[:, 3])
+        after.append((out[:, 1] + out[:, 3] - true_bottom) / g[:, 3])
+    before, after = np.concatenate(before), np.concatenate(after)
+    assert len(before) > 60
+    assert np.sqrt(np.mean(after**2)) < 0.7 * np.sqrt(np.mean(before**2))
