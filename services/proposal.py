@@ -35,8 +35,11 @@ class ProposalConfig:
 
 
 def serve(config: ProposalConfig) -> int:
+    import cv2
+
     from pdnav_core.acf import load_detector
 
+    cv2.setNumThreads(1)  # one core per worker (scaling is by workers); OpenCV would split each decode over all
     share = Share(config.workers)
     limits = config.limits.limits()
     detector = load_detector(config.acf_model)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -20,6 +21,9 @@ from services.common import ServiceRuntime, ZenohOptions
 from services.config import group, option
 from services.proposal import WARMUP_IMAGE
 from services.workers import LimitOptions, Share, StageOutput, WorkerOptions
+
+if TYPE_CHECKING:
+    from pdnav_core.verifier import Verifier
 
 
 @dataclass
@@ -33,20 +37,32 @@ class VerifierConfig:
     threshold: float | None = option(None, "keep detections scoring at least this; unset: paper mode: the paper's "
                                            "ACF threshold 40 before the CNN; fused mode: the fusion rule's 50% "
                                            "point -c/a, in ACF units")
-    threads: int = option(1, "CPU threads of the network, torch or ONNX Runtime (1: the other stages need the "
-                             "remaining cores)")
+    threads: int = option(1, "CPU threads of the network (torch or ONNX Runtime) and of OpenCV's crops (1: the "
+                             "other stages need the remaining cores)")
     limits: LimitOptions = group(LimitOptions, "input bounds")
     workers: WorkerOptions = group(WorkerOptions, "worker share", gap_patience=8)
     """Fed by several proposal workers, its input may arrive out of order: a gap is a loss only 8 frames later."""
     zenoh: ZenohOptions = group(ZenohOptions, "zenoh and keys")
 
 
+def cnn_candidates(verifier: Verifier, boxes: np.ndarray) -> np.ndarray:
+    """The proposals whose fate the CNN decides. Paper mode and the veto rule (the CNN can only lower a score)
+    drop every proposal scoring below the threshold whatever the CNN says, so those need no crop, and a frame
+    with none above it needs no decode; the two-sided rule or no threshold: all of them."""
+    fusion, thr = verifier.fusion, verifier.threshold
+    lowers_only = verifier.mode == "paper" or (verifier.mode == "fused" and fusion is not None and fusion.veto
+                                               and fusion.cnn_weight >= 0)
+    return boxes[boxes[:, 4] >= thr] if lowers_only and thr is not None else boxes
+
+
 def serve(config: VerifierConfig) -> int:
+    import cv2
     import torch
 
     from pdnav_core.verifier import load_verifier
 
     torch.set_num_threads(max(config.threads, 1))
+    cv2.setNumThreads(max(config.threads, 1))  # the crops' resizes; OpenCV would take every core
     share = Share(config.workers)
     limits = config.limits.limits()
     verifier = load_verifier(config.verifier_model, mode=config.verifier_mode, threshold=config.threshold)
@@ -66,9 +82,10 @@ def serve(config: VerifierConfig) -> int:
             return
         if props.frame is None:
             raise SchemaError(f"proposals {props.camera}#{props.seq}: no frame attached, cannot verify")
-        rgb = props.frame.rgb(limits.max_pixels)
+        candidates = cnn_candidates(verifier, props.boxes)
+        rgb = props.frame.rgb(limits.max_pixels) if len(candidates) else None
         t1 = time.perf_counter()
-        boxes = verifier.verify(rgb, props.boxes)
+        boxes = verifier.verify(rgb, candidates) if rgb is not None else np.empty((0, 5))
         t2 = time.perf_counter()
         timing = {"verify_decode": t1 - t0, "verify": t2 - t1}
         output.publish(Detections(props.camera, props.seq, props.stamp, props.frame.width, props.frame.height, boxes,

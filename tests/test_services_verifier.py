@@ -1,0 +1,40 @@
+"""The verifier service crops only the proposals whose fate the CNN decides (services.verifier.cnn_candidates)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from conftest import require_path
+from pdnav_core.acf import load_detector
+from pdnav_core.io.frames import read_image
+from pdnav_core.verifier import load_verifier
+from services.verifier import cnn_candidates
+
+
+def test_only_proposals_above_the_veto_threshold_reach_the_cnn(shared: Path) -> None:
+    img1 = require_path(shared / "datasets" / "mot15" / "TUD-Stadtmitte" / "img1")
+    verifier = load_verifier("default", backend="torch")
+    assert verifier.mode == "fused" and verifier.fusion.veto  # the shipped rule, as the service runs it
+    verifier.threshold = verifier.fusion.even_odds_score()
+    detector = load_detector("large")
+    skipped = 0
+    for path in sorted(img1.glob("*.jpg"))[::40]:
+        rgb = read_image(path)
+        boxes = detector.detect(rgb)
+        cand = cnn_candidates(verifier, boxes)
+        skipped += len(boxes) - len(cand)
+        full, kept = verifier.verify(rgb, boxes), verifier.verify(rgb, cand)
+        assert kept.shape == full.shape
+        np.testing.assert_allclose(kept, full, rtol=0, atol=1e-4)
+    assert skipped > 0  # the shipped rule has proposals below its threshold on these frames
+
+    low = np.array([[10.0, 10.0, 40.0, 100.0, verifier.threshold - 1.0]])
+    assert len(cnn_candidates(verifier, low)) == 0
+    two_sided = replace(verifier.fusion, veto=False)
+    verifier.fusion = two_sided  # the CNN may lift a proposal: every one goes to it
+    assert len(cnn_candidates(verifier, low)) == 1
+    verifier.fusion, verifier.threshold = replace(two_sided, veto=True), None
+    assert len(cnn_candidates(verifier, low)) == 1
