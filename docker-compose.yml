@@ -12,10 +12,17 @@
 # it and runs each service's command as a local process.
 name: pdnav
 
+# Restarts: `always`, not `unless-stopped`, so that a crash that Docker itself delivered (`docker kill --signal
+# SIGQUIT`, see deploy/README.md) is restarted too: Docker marks any `docker kill` as a manual stop, which
+# `unless-stopped` obeys. `docker stop` / `docker compose stop` still stop for good (until the engine restarts).
+# init: Docker's init (tini) is PID 1 and hands signals on, so the service is not PID 1, which the kernel shields
+# from every signal it has no handler for. No core files in the containers.
 x-pdnav-service: &pdnav-service
   image: ${PDNAV_IMAGE:-pdnav:latest}
   depends_on: [zenoh]
-  restart: unless-stopped
+  restart: always
+  init: true
+  ulimits: { core: 0 }
   stop_grace_period: 15s
   environment:
     ZENOH_CONFIG: deploy/zenoh/client.json5
@@ -39,7 +46,9 @@ services:
     # Loopback only: publishing "7447:7447" would take unauthenticated traffic on every interface of the host.
     ports:
       - "127.0.0.1:${PDNAV_ROUTER_PORT:-7447}:7447"
-    restart: unless-stopped
+    restart: always
+    init: true
+    ulimits: { core: 0 }
     stop_grace_period: 15s
 
   ingest:

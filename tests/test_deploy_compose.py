@@ -90,6 +90,17 @@ def test_published_ports_are_on_the_host_loopback_only(name):
         assert len(parts) == 3 and parts[0] == "127.0.0.1", f"{name} publishes {port!r} on every interface"
 
 
+@pytest.mark.parametrize("name", [ROUTER_HOST, *SERVICES])
+def test_a_container_killed_by_a_signal_is_restarted(name):
+    """What lets `docker kill --signal SIGQUIT` be recovered (tests/test_docker_compose.py does it on an engine):
+    the policy `always` (Docker marks every `docker kill` a manual stop, which `unless-stopped` obeys), an init as
+    PID 1 that hands the signal on (the kernel shields PID 1 from signals it has no handler for), and a named stop
+    signal (without one, Docker cancels the policy for every signal)."""
+    svc = COMPOSE["services"][name]
+    assert svc["restart"] == "always" and svc["init"] is True, svc
+    assert re.search(r"^STOPSIGNAL SIGTERM$", (REPO / "deploy" / "Dockerfile").read_text(), re.M)
+
+
 @pytest.mark.parametrize("name", SERVICES)
 def test_service_runs_the_router_image_and_connects_to_the_router(name):
     svc = COMPOSE["services"][name]

@@ -4,8 +4,8 @@ scripts/docker-engine.sh starts an engine when none answers (as root: Debian's d
 and scripts/docker-build.sh builds the image from a local Debian base, since Docker Hub is out of reach here.
 Then, from the host: every container runs; the viewer answers on 127.0.0.1; examples/outside_client.py gets
 tracks and a plan for its goal; `--scale proposal=2` adds a worker without recreating the others, and the two
-split the frames with none proposed twice; a verifier whose process is killed is brought back by the restart
-policy and tracking resumes; `docker compose down` stops everything with status 0 within 15 s. Everything the
+split the frames with none proposed twice; `docker kill --signal SIGQUIT` of the verifier is recovered by the
+restart policy and tracking resumes; `docker compose down` stops everything with status 0 within 15 s. Everything the
 test started goes at the end: the containers and network (a project of its own), the image it built (a tag of
 its own), the base image if it made it, in CI the build cache (kept elsewhere for the next run), the engine if
 it started it; the host's network settings are checked unchanged. Skipped, with the reason, only where no
@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import sys
 import threading
@@ -38,8 +37,8 @@ IMAGE = f"pdnav-test:{os.getpid()}"
 BASE = "pdnav-base:bookworm"
 SITE = "demo"
 SERVICES = ("zenoh", "ingest", "proposal", "verifier", "tracker", "planner", "viewer")
-IMAGE_LIMIT = 1.6e9
-"""bytes: a bound against regressions (1.54 GB measured; the issue's 1.2 GB target is missed, see README)."""
+IMAGE_LIMIT = 1.2e9
+"""bytes: issue 16's target, with CPU torch (README, *Measured results*, has the measured size)."""
 DOWN_LIMIT_S = 15.0
 
 pytestmark = pytest.mark.timeout(900)
@@ -233,12 +232,12 @@ def test_scale_proposal_splits_frames_without_recreating_the_stack(stack, listen
 
 
 def test_killed_verifier_is_restarted_and_tracking_resumes(stack, listener):
-    """The verifier's process is killed (SIGKILL from the host, as a crash or the OOM killer would): the restart
-    policy brings it back and tracks come out again. Not `docker kill`: Docker counts that as a manual stop and
-    applies no restart policy to it (20.10: the container stays exited, RestartCount 0)."""
+    """`docker kill --signal SIGQUIT` of the verifier container (a crash that Docker delivers: the service dies
+    of the signal, exit 131): the restart policy brings it back and tracks come out again. SIGQUIT, not the
+    default SIGKILL: Docker cancels the restart policy for SIGKILL and for the image's STOPSIGNAL."""
     (verifier,) = stack.ids("verifier")
     restarts = _restart_count(verifier)
-    os.kill(stack.state(verifier)["Pid"], signal.SIGKILL)
+    _check(_run(["docker", "kill", "--signal", "SIGQUIT", verifier]), "docker kill --signal SIGQUIT")
     killed = time.time()
     assert wait_until(lambda: stack.state(verifier)["Running"] and _restart_count(verifier) > restarts, 60, 0.5), \
         f"not restarted: {stack.state(verifier)}"
