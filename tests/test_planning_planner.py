@@ -131,6 +131,10 @@ def test_people_blocking_a_door_give_no_path(room: OccupancyGrid) -> None:
     assert planner.plan((1.0, 3.0, 0.0), (9.0, 3.0)).ok
     blocked = planner.plan((1.0, 3.0, 0.0), (9.0, 3.0), [Person(5.0, 3.0)])
     assert blocked.status == "no_path" and "people" in blocked.reason
+    # a walker in the door 4 m ahead will have gone on when the robot gets there: only a standing person, or a
+    # walker within the robot's reach in lethal_horizon_s (2 s at 0.8 m/s), closes it
+    assert planner.plan((1.0, 3.0, 0.0), (9.0, 3.0), [Person(5.0, 3.0, 0.0, 1.0)]).ok
+    assert planner.plan((4.0, 3.0, 0.0), (9.0, 3.0), [Person(5.0, 3.0, 0.0, 1.0)]).status == "no_path"
 
 
 def test_goal_on_a_person_is_goal_blocked(room: OccupancyGrid) -> None:

@@ -159,19 +159,24 @@ class HumanAwarePlanner:
 
         The smooth social costs are evaluated every ``social_downsample`` cells and interpolated bilinearly;
         lethal cores are exact. A person whose lethal core would contain the start keeps only their soft costs,
-        so a robot that is already close can still move away."""
+        so a robot that is already close can still move away; so does a walking person beyond the robot's reach
+        within ``lethal_horizon_s`` (a person crossing a door 4 m ahead does not close it for the whole plan)."""
         res, origin = self.grid.resolution, self.grid.origin
         cost, lethal, coarse, fine = self._layers
         np.copyto(lethal, self.static_lethal)
         if not people:
             np.copyto(cost, self.static_cost)
             return cost, lethal
-        core = self.params.social.body_radius + self.params.robot_radius
+        sp = self.params.social
+        core = sp.body_radius + self.params.robot_radius
+        reach = sp.robot_speed * sp.lethal_horizon_s + core if sp.lethal_horizon_s > 0 else math.inf
         coarse.fill(0.0)
         for person in people:
-            add_person_cost(coarse, origin, res * self.params.social_downsample, person, self.params.social, start_xy)
-            if start_xy is not None and math.hypot(person.x - start_xy[0], person.y - start_xy[1]) <= core:
-                continue
+            add_person_cost(coarse, origin, res * self.params.social_downsample, person, sp, start_xy)
+            if start_xy is not None:
+                d = math.hypot(person.x - start_xy[0], person.y - start_xy[1])
+                if d <= core or (d > reach and person.speed >= sp.standing_speed):
+                    continue
             mark_disk(lethal, origin, res, person.x, person.y, core)
         # cv2 maps fine pixel j to coarse (j + 0.5) / k - 0.5, so cell centres line up
         cv2.resize(coarse, (fine.shape[1], fine.shape[0]), dst=fine, interpolation=cv2.INTER_LINEAR)

@@ -85,6 +85,10 @@ class SocialParams:
     horizon_min_weight: float = 0.5  #: cost weight at the horizon end (1 at the current position)
     robot_speed: float = 0.8  #: robot speed for the arrival-time estimate of time-aware prediction (0 = off) [m/s]
     time_window_s: float = 1.5  #: slack around that arrival time [s]
+    lethal_horizon_s: float = 2.0
+    """A walking person's lethal core (at their current position) is marked only within the distance the robot
+    covers at ``robot_speed`` in this time (plus the core): farther away they will have moved on, and their
+    time-aware soft cost charges where they will be (0 = always) [s]."""
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` naming the first parameter out of its range."""
@@ -96,6 +100,7 @@ class SocialParams:
             "body_radius": self.body_radius >= 0,
             "horizon_s": self.horizon_s >= 0, "horizon_min_weight": 0 <= self.horizon_min_weight <= 1,
             "cutoff": self.cutoff > 0, "robot_speed": self.robot_speed >= 0, "time_window_s": self.time_window_s >= 0,
+            "lethal_horizon_s": self.lethal_horizon_s >= 0,
             "standing_speed": self.standing_speed > 0, "max_speed": self.max_speed >= self.standing_speed,
             "sigma_speed_gain": self.sigma_speed_gain >= 0,
         }
