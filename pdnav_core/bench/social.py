@@ -525,12 +525,15 @@ class BenchResult:
     seconds: float
 
     def summary(self) -> dict[str, Any]:
-        """The JSON-friendly figures: one object per planner and the per-scene success rates."""
+        """The JSON-friendly figures: one object per planner with its per-scene success rates, time ratios and
+        collisions."""
         out: dict[str, Any] = {"bench": "social", "episodes": len(self.scenes), "seconds": round(self.seconds, 1)}
         for name, eps in self.episodes.items():
             agg = aggregate(eps)
-            agg["by_scene"] = {s: aggregate([e for e in eps if e.scene == s])["success_rate"]
-                               for s in SCENES if any(e.scene == s for e in eps)}
+            scenes = {s: aggregate([e for e in eps if e.scene == s]) for s in SCENES if any(e.scene == s for e in eps)}
+            for key, field_ in (("by_scene", "success_rate"), ("time_ratio_by_scene", "time_ratio"),
+                                ("collisions_by_scene", "collisions")):
+                agg[key] = {s: a[field_] for s, a in scenes.items()}
             out[name] = agg
         return out
 
