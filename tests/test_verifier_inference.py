@@ -223,3 +223,12 @@ def test_eval_verifier_on_a_sequence_reports_both_aucs(shared: Path, capsys: pyt
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert res["proposals"] > res["pedestrians"] > 10
     assert 0.5 < res["auc_acf_score"] <= 1.0 and 0.0 <= res["auc_cnn_logit"] <= 1.0
+
+
+def test_paper_mode_uses_the_threshold_stored_with_the_weights() -> None:
+    net = BrightnessNet()
+    v = Verifier(net, {"paper_threshold": {"value": 5.0}}, mode="paper", compile=False)
+    assert v.paper_threshold == 5.0
+    assert np.array_equal(v.verify(_frame(), BOXES), BOXES[[0, 1]])  # as threshold=5 above
+    assert np.array_equal(v.verify(_frame(), BOXES, threshold=40.0), BOXES[[0]])  # an explicit one wins
+    assert Verifier(net, {}, mode="paper", compile=False).paper_threshold == 40.0  # the paper's, without one

@@ -3,6 +3,7 @@ paper-mode threshold calibration."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import cv2
@@ -124,3 +125,14 @@ def test_equivalent_threshold_keeps_the_reference_share() -> None:
     assert np.mean(own >= value) == pytest.approx(0.6, abs=1e-3)
     with pytest.raises(InputError, match="matched proposals"):
         equivalent_threshold(ref[:3], own, 40.0)
+
+
+def test_eval_verifier_on_pennfudan_scenes(shared: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from pdnav.cli.main import main
+
+    assert main(["eval", "verifier", "--sequence", "pennfudan"]) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert res["sequence"].endswith("pennfudan_partial") and res["proposals"] > res["pedestrians"] > 100
+    # The shipped weights (trained with mislocated-box negatives) separate placement on scenes they never saw:
+    # 0.85 measured, against 0.69 for the weights trained on crops and person-free negatives alone.
+    assert res["auc_cnn_logit"] > 0.8
