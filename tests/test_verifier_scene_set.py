@@ -136,3 +136,21 @@ def test_eval_verifier_on_pennfudan_scenes(shared: Path, capsys: pytest.CaptureF
     # The shipped weights (trained with mislocated-box negatives) separate placement on scenes they never saw:
     # 0.85 measured, against 0.69 for the weights trained on crops and person-free negatives alone.
     assert res["auc_cnn_logit"] > 0.8
+
+
+def test_train_verifier_command_on_scenes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from pdnav.cli.main import main
+
+    scenes, neg = _write_scenes(tmp_path, n=4)
+    save = tmp_path / "v.pt"
+    assert main(["train", "verifier", "--num-blocks", "2", "--freeze", "1", "--epochs", "1", "--batch", "8",
+                 "--acf-model", "default", "--mine-trees", "4", "--min-score=-1e9", "--per-image", "3",
+                 "--scene-acf-model", "large", "--scene-dir", str(scenes), "--neg-dir", str(neg),
+                 "--cache", str(tmp_path / "cache"), "--out", str(tmp_path / "run"), "--save", str(save),
+                 "--no-fusion", "--no-progress"]) == 0
+    log = json.loads((tmp_path / "v_train.log.json").read_text())
+    assert log["positives"] == "scenes" and log["manifest"]["recipe"] == "scenes"
+    kinds = log["trainset_counts"]["by_kind"]
+    assert kinds["positive"] == 4 * 6 and kinds["jitter"] == 4 * 8 and kinds["person_free"] == 3 * 2 * 3
+    assert save.is_file() and save.with_suffix(".int8.onnx").is_file()
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["weights"] == str(save)
