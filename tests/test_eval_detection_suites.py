@@ -1,4 +1,5 @@
-"""Evaluation sets built from ../shared (pdnav_core.eval.suites): the half-size TUD sequences and ETH-Bahnhof."""
+"""Evaluation sets built from ../shared (pdnav_core.eval.suites): the half-size TUD sequences, ETH-Bahnhof and
+Penn-Fudan."""
 
 from __future__ import annotations
 
@@ -76,3 +77,33 @@ def test_eval_detect_suite_cli(shared: Path, tmp_path: Path, capsys: pytest.Capt
     assert "--suite runs the detector itself" in capsys.readouterr().err
     assert main(["eval", "detect", "--gt", str(tmp_path)]) == 2
     assert "needs --gt and --det, or --suite" in capsys.readouterr().err
+
+
+def _voc(path: Path, boxes: list[tuple[int, int, int, int, int]]) -> None:
+    """A VOC XML with one ``person`` per (xmin, ymin, xmax, ymax, truncated)."""
+    objs = "".join(f"<object><name>person</name><truncated>{t}</truncated><bndbox><xmin>{a}</xmin><ymin>{b}</ymin>"
+                   f"<xmax>{c}</xmax><ymax>{d}</ymax></bndbox></object>" for a, b, c, d, t in boxes)
+    path.write_text(f"<annotation>{objs}</annotation>")
+
+
+def test_voc_folder_ground_truth_leaves_out_images_without_xml(tmp_path: Path) -> None:
+    for name in ("a.jpg", "b.jpg", "c.jpg"):
+        cv2.imwrite(str(tmp_path / name), np.zeros((140, 60, 3), np.uint8))
+    _voc(tmp_path / "a.xml", [(3, 4, 12, 123, 0), (20, 1, 29, 20, 1)])
+    _voc(tmp_path / "c.xml", [])
+    gt = load_ground_truth(tmp_path)
+    assert gt.frame_ids == [1, 3]  # b.jpg has people nobody boxed: not a frame without people
+    np.testing.assert_allclose(gt.boxes[1][0], [[3, 4, 10, 120], [20, 1, 10, 20]])
+    assert gt.boxes[1][1].tolist() == [False, True]  # truncated: ignore
+    assert len(gt.boxes[3][0]) == 0
+    seen = []
+    curve = evaluate_sequence(tmp_path, "reasonable", lambda rgb: seen.append(rgb.shape) or np.zeros((0, 5)))
+    assert len(seen) == 2 and curve.n_frames == 2
+
+
+def test_pennfudan_set_is_read_in_place(shared: Path, tmp_path: Path) -> None:
+    (entry, folder), = build_suite("pennfudan", tmp_path, shared)
+    assert folder == shared / "datasets" / "pennfudan_partial" and entry.setting == "near"
+    assert not any(tmp_path.iterdir())  # nothing copied
+    gt = load_ground_truth(folder)
+    assert len(gt.frame_ids) == 129 and sum(len(b) for b, _ in gt.boxes.values()) == 302  # MANIFEST's counts

@@ -19,14 +19,16 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
         description=(
             "Evaluate detections with the Caltech/Dollar protocol: greedy matching at IoU >= 0.5, ground truth "
             "outside the height range (or MOT conf == 0) is ignore, log-average miss rate over FPPI 1e-2..1e0. "
-            "GT is a MOT gt.txt, a MOT sequence folder, or an INRIA folder (images/ + annotations/); for a "
-            "folder, DET frame k is the k-th image by name, as `pdnav detect` writes it. With --suite, runs the "
+            "GT is a MOT gt.txt, a MOT sequence folder, an INRIA folder (images/ + annotations/) or images with VOC "
+            ".xml files beside them; for a folder, DET frame k is the k-th image by name, as `pdnav detect` writes "
+            "it. With --suite, runs the "
             "detector (--acf-model, verifier options) on a whole evaluation set built from $PDNAV_SHARED and prints "
             "each sequence's LAMR in its setting: small-people = TUD-Stadtmitte and TUD-Campus scaled by 0.5 plus "
-            "ETH-Bahnhof-first11, reasonable; tud = the full-size TUD sequences, near."
+            "ETH-Bahnhof-first11, reasonable; tud = the full-size TUD sequences, near; pennfudan = the Penn-Fudan "
+            "scenes (neither training nor evaluation data: for choosing recipes), near."
         ),
     )
-    p.add_argument("--gt", default=None, help="MOT gt.txt, MOT sequence folder, or INRIA annotation folder")
+    p.add_argument("--gt", default=None, help="MOT gt.txt, MOT sequence folder, INRIA annotation folder or VOC folder")
     p.add_argument("--det", default=None, help="MOT det file: frame,-1,x,y,w,h,score,...")
     p.add_argument("--suite", choices=sorted(SUITES), default=None,
                    help="detect and evaluate a whole evaluation set instead of --gt/--det")

@@ -4,7 +4,9 @@ Ground truth comes from a MOTChallenge ``gt.txt`` (``frame,id,x,y,w,h,conf,...``
 "consider" flag off and becomes ignore), a MOTChallenge sequence folder (``gt/gt.txt``, frame count from
 ``seqinfo.ini`` or ``img1/``), or an INRIA-style annotation folder (``images/`` plus ``annotations/<stem>.txt``
 with ``x y w h`` lines; frame = 1-based position of the image in name order, the convention of
-``pdnav detect`` on a folder). Detections are a MOTChallenge det file ``frame,-1,x,y,w,h,score,...``.
+``pdnav detect`` on a folder), or a folder of images with VOC XML files beside them (``person`` boxes, truncated
+people ignore; an image without its XML is left out, since its people are not known). Detections are a
+MOTChallenge det file ``frame,-1,x,y,w,h,score,...``.
 """
 
 from __future__ import annotations
@@ -77,8 +79,20 @@ def read_annotation_folder(folder: str | Path) -> GroundTruth:
     return GroundTruth(boxes=boxes, frame_ids=list(range(1, len(images) + 1)))
 
 
+def read_voc_folder(folder: str | Path) -> GroundTruth:
+    """A folder of images with VOC XML beside them: frame k = k-th image by name; frames are those with an XML."""
+    from pdnav_core.acf.scenes import read_voc_boxes
+
+    images = list_images(folder)
+    boxes = {k: read_voc_boxes(img.with_suffix(".xml")) for k, img in enumerate(images, start=1)
+             if img.with_suffix(".xml").is_file()}
+    if not boxes:
+        raise DataNotFoundError(f"no annotated images (image + VOC .xml) in {folder}")
+    return GroundTruth(boxes=boxes, frame_ids=sorted(boxes))
+
+
 def load_ground_truth(path: str | Path) -> GroundTruth:
-    """Ground truth from a MOT gt file, a MOT sequence folder, or an INRIA annotation folder."""
+    """Ground truth from a MOT gt file, a MOT sequence folder, an INRIA annotation folder or a VOC folder."""
     p = Path(path)
     if p.is_file():
         seq = p.parent.parent
@@ -89,5 +103,8 @@ def load_ground_truth(path: str | Path) -> GroundTruth:
             return read_mot_gt(seq.gt_path, seq.frame_count())
         if (p / "annotations").is_dir():
             return read_annotation_folder(p)
-        raise InputError(f"{p}: neither a MOT sequence (gt/gt.txt) nor an annotation folder (annotations/)")
+        if any(p.glob("*.xml")):
+            return read_voc_folder(p)
+        raise InputError(f"{p}: neither a MOT sequence (gt/gt.txt), an annotation folder (annotations/) nor images "
+                         "with VOC .xml files")
     raise DataNotFoundError(f"ground truth not found: {p}")

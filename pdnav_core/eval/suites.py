@@ -3,7 +3,9 @@
 ``small-people``: TUD-Stadtmitte and TUD-Campus scaled by 0.5 (frames with an anti-aliased resize, OpenCV's
 ``INTER_AREA``, i.e. 2x2 box averages; boxes scaled about the pixel grid) so their people are 50-123 px tall,
 plus ETH-Bahnhof-first11 as it is, all in the ``reasonable`` setting (h >= 50). ``tud``: the two TUD sequences at
-full size in the ``near`` setting (h >= 100), the figures the 100-px model was judged by.
+full size in the ``near`` setting (h >= 100), the figures the 100-px model was judged by. ``pennfudan``: the
+Penn-Fudan scenes of ``datasets/pennfudan_partial`` (VOC boxes, people mostly 180-390 px), ``near``, read in place:
+neither a training nor an evaluation set, for choosing a recipe without looking at TUD.
 
 :func:`build_suite` writes each entry as a MOTChallenge sequence (lossless PNG frames, ``gt/gt.txt``,
 ``seqinfo.ini``), so ``pdnav detect``, ``pdnav track`` and ``pdnav eval`` read it like any sequence.
@@ -29,12 +31,14 @@ MOT15 = ("datasets", "mot15")
 
 @dataclass(frozen=True)
 class SuiteEntry:
-    """One sequence of an evaluation set: a shared MOT15 sequence, the factor it is resized by and the setting."""
+    """One sequence of an evaluation set: a shared MOT15 sequence, the factor it is resized by and the setting;
+    or, with ``in_place``, a folder under the shared root that is read as it is (``source`` its path there)."""
 
     name: str
-    source: str  # MOT15 sequence folder name under shared/datasets/mot15
+    source: str  # MOT15 sequence folder name under shared/datasets/mot15, or a folder under shared/ when in_place
     scale: float
     setting: str
+    in_place: bool = False
 
 
 SUITES: dict[str, tuple[SuiteEntry, ...]] = {
@@ -47,6 +51,7 @@ SUITES: dict[str, tuple[SuiteEntry, ...]] = {
         SuiteEntry("TUD-Stadtmitte", "TUD-Stadtmitte", 1.0, "near"),
         SuiteEntry("TUD-Campus", "TUD-Campus", 1.0, "near"),
     ),
+    "pennfudan": (SuiteEntry("Penn-Fudan", "datasets/pennfudan_partial", 1.0, "near", in_place=True),),
 }
 
 
@@ -106,6 +111,9 @@ def build_suite(name: str, out: Path, shared: Path) -> list[tuple[SuiteEntry, Pa
         raise InputError(f"unknown evaluation set {name!r}; choose from {sorted(SUITES)}")
     done = []
     for entry in SUITES[name]:
+        if entry.in_place:
+            done.append((entry, shared / entry.source))
+            continue
         folder = out / entry.name
         if not (folder / SEQINFO).is_file():
             write_scaled_sequence(shared.joinpath(*MOT15, entry.source), entry.scale, folder)
@@ -114,10 +122,14 @@ def build_suite(name: str, out: Path, shared: Path) -> list[tuple[SuiteEntry, Pa
 
 
 def evaluate_sequence(folder: Path, setting: str, detect: Callable[[np.ndarray], np.ndarray]) -> Curve:
-    """Run ``detect(rgb) -> (n, 5) [x, y, w, h, score]`` on every frame of the sequence and evaluate it."""
+    """Run ``detect(rgb) -> (n, 5) [x, y, w, h, score]`` on every frame of the sequence that has ground truth and
+    evaluate it."""
     gt = load_ground_truth(folder)
+    annotated = set(gt.frame_ids)
     det = {}
     for frame, rgb in iter_frames(folder):
+        if frame not in annotated:
+            continue
         boxes = np.asarray(detect(rgb), dtype=np.float64).reshape(-1, 5)
         det[frame] = (boxes[:, :4], boxes[:, 4])
     return evaluate(frames_from_tables(gt.boxes, det, gt.frame_ids), setting)
