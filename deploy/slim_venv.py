@@ -57,20 +57,19 @@ def dropped_closure(dists: dict[str, metadata.Distribution], drop: set[str]) -> 
         gone |= orphans
 
 
-def uninstall(dist: metadata.Distribution) -> int:
-    """Delete the files of ``dist``'s RECORD (as pip uninstall does); returns the bytes freed."""
-    freed = 0
+def uninstall(dist: metadata.Distribution, prefix: Path) -> int:
+    """Delete the files of ``dist``'s RECORD (as pip uninstall does) and the folders under ``prefix`` that they
+    leave empty (an empty package folder would still import, as a namespace package); returns the bytes freed."""
+    freed, folders = 0, set()
     for entry in dist.files or []:
         path = Path(dist.locate_file(entry))
+        folders.update(p for p in path.parents if prefix in p.parents)
         if path.is_file() or path.is_symlink():
             freed += path.lstat().st_size
             path.unlink()
-    for entry in dist.files or []:  # the folders the files left empty, deepest first
-        for parent in Path(dist.locate_file(entry)).parents:
-            try:
-                parent.rmdir()
-            except OSError:
-                break
+    for folder in sorted(folders, key=lambda p: len(p.parts), reverse=True):  # deepest first
+        if folder.is_dir() and not any(folder.iterdir()):
+            folder.rmdir()
     return freed
 
 
@@ -167,7 +166,7 @@ def main() -> None:
     dists = {canonicalize_name(d.metadata["Name"]): d for d in metadata.distributions(path=[str(root)])}
 
     gone = dropped_closure(dists, {canonicalize_name(n) for n in args.drop})
-    freed = sum(uninstall(dists.pop(name)) for name in sorted(gone))
+    freed = sum(uninstall(dists.pop(name), Path(sys.prefix)) for name in sorted(gone))
     unmet = unmet_requirements(dists)
     print(f"slim_venv: dropped {len(gone)} distributions ({freed / 1e6:.0f} MB): {', '.join(sorted(gone))}")
     print("slim_venv: requirements left unmet (all dropped on purpose): "
