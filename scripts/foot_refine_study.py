@@ -9,12 +9,12 @@ DET.txt / CAMPUS.txt are ``pdnav detect SEQ --out ...`` of TUD-Stadtmitte / TUD-
 * ``bound``: the image-plane tracker's tracks on the same detections, their box bottoms projected to the floor and
   scored at 1 m, against the world tracker (is the world tracker's association the limit, or the measurements?);
 * ``convention``: the refined bottoms against TUD-Campus's ground-truth boxes (no world positions there; same
-  annotators as TUD-Stadtmitte): the offset ``MOT_FOOT_CONVENTION`` is its median (robust to the cut and occluded
+  annotators as TUD-Stadtmitte): their median (to 0.001) is the offset ``MOT_FOOT_CONVENTION`` and the one used below (robust to the cut and occluded
   people there);
 * ``stadtmitte_foot_rows``: the bottom-row and floor errors of TUD-Stadtmitte's matched detections, raw, refined,
   refined with the convention (std, mean, per-person bias, lag correlation, share within 1 m);
 * ``sweep``: world MOTA / IDF1 / MOTP at 1 m on TUD-Stadtmitte over refinement, measurement, foot-row noise and
-  acceleration (the issue asks for the world parameters to be chosen on this sequence).
+  acceleration and the misses that delete a track (the issue asks for the world parameters to be chosen on this sequence).
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ from pdnav_core.tracking.presets import MOT_COAST, MOT_FOOT_CONVENTION, MOT_MIN_
 from world_tracking_study import LAGS, WORLD_MATCH_M, _write, matched_pairs, score
 
 SWEEP = {"refined": (False, True), "measurement": ("foot", "foot_height"), "height_frac": (0.02, 0.03, 0.04, 0.08),
-         "accel_std": (0.5, 1.0)}
+         "accel_std": (0.5, 1.0), "max_misses": (10, 15)}
 
 
 def refined(seq: Path, dets: dict[int, np.ndarray], model, convention: float) -> dict[int, np.ndarray]:
@@ -127,11 +127,12 @@ def main(argv: list[str] | None = None) -> int:
 
     cg, cd = matched_pairs(_gt(campus), refined(campus, read_detections(args.campus_det), model, 0.0), MOT_MIN_SCORE)
     ce = bottom_errors(cg, cd)
-    convention = {"sequence": campus.name, "matched": len(cg), "median": round(float(np.median(ce)), 4),
-                  "mean": round(float(ce.mean()), 4), "std": round(float(ce.std()), 4), "preset": MOT_FOOT_CONVENTION}
+    conv = round(float(np.median(ce)), 3)
+    convention = {"sequence": campus.name, "matched": len(cg), "median": conv, "mean": round(float(ce.mean()), 4),
+                  "std": round(float(ce.std()), 4), "preset": MOT_FOOT_CONVENTION}
     print(json.dumps(convention), file=sys.stderr)
     variants = {"raw": dets, "refined": refined(stadt, dets, model, 0.0),
-                "refined_with_convention": refined(stadt, dets, model, MOT_FOOT_CONVENTION)}
+                "refined_with_convention": refined(stadt, dets, model, conv)}
     rows = {}
     for name, dd in variants.items():
         g, d = matched_pairs(gt, dd, MOT_MIN_SCORE)
@@ -143,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
         s = dict(zip(SWEEP, values))
         base = mot_world_params(measurement=s["measurement"], refined=s["refined"])
         params = dataclasses.replace(base, floor_noise=dataclasses.replace(base.floor_noise, height_frac=s["height_frac"]),
-                                     accel_std=s["accel_std"])  # both swept: the preset's own values are in the grid
+                                     accel_std=s["accel_std"], max_misses=s["max_misses"])
         dd = variants["refined_with_convention" if s["refined"] else "raw"]
         runs.append({**s, **score(dd, cals, gt_path, n_frames, params, fps)})
         print(json.dumps(runs[-1]), file=sys.stderr)
