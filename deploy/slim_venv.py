@@ -1,22 +1,21 @@
 """Run once by the image build (deploy/Dockerfile), after the venv install: take out of the venv what no service
 loads at run time, by four rules, and check what is left.
 
-1. Distributions named with --drop (dependencies that only the commands the image does not serve import:
-   training, evaluation, plots, exports), then every distribution that only dropped ones required. The
+1. Distributions named with --drop (dependencies that no service imports: those of training, evaluation, plots
+   and exports, torch's for its compiler), then every distribution that only dropped ones required. The
    requirements this leaves unmet (what `pip check` would list) are printed, and each must name a dropped one.
 2. Files that no import loads: type stubs, C/C++/Cython sources and headers, static libraries, test suites.
 3. Symbol tables of shared objects (`strip --strip-unneeded`): each stripped library is kept only if it still
    loads, else the original is put back (strip can break libraries that auditwheel's patchelf rewrote).
 4. Shared libraries (lib*.so*, not Python modules) that no ELF file of the venv needs and that no file names.
 
-Prints one line per rule with what it took; the services' imports and the numba warm-up (deploy/warmup.py) and
-tests/test_docker_compose.py then check that nothing they need went.
+Prints one line per rule with what it took; deploy/warmup.py (the services' imports, the numba kernels, the
+verifier on both back-ends) and tests/test_docker_compose.py then check that nothing they need went.
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 import re
 import shutil
 import subprocess
