@@ -74,6 +74,10 @@ def test_training_learns_where_a_figure_ends_and_refine_moves_only_the_bottom(tm
     img, b, _ = held_out[0]
     np.testing.assert_allclose(again.offsets(img, b), refiner.offsets(img, b), atol=1e-6)
     assert refiner.refine(img, np.zeros((0, 5))).shape == (0, 5)
+    bad = np.array([[np.nan, 10.0, 20.0, 50.0, 1.0], [10.0, 10.0, 20.0, -5.0, 1.0], [*b[0], 1.0]])
+    out = refiner.refine(img, bad)  # bad boxes pass unchanged for the tracker to count; the good one is refined
+    np.testing.assert_array_equal(out[:2], bad[:2])
+    assert out[2, 3] == pytest.approx(refiner.refine(img, bad[2:])[0, 3])
     with pytest.raises(InputError):
         refiner.offsets(img.astype(np.float32), b)
 

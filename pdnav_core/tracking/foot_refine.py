@@ -58,6 +58,8 @@ def foot_crops(rgb: np.ndarray, boxes_xywh: np.ndarray) -> np.ndarray:
     out = np.zeros((len(b), CROP_ROWS, CROP_COLS, 3), dtype=np.uint8)
     hgt, wid = rgb.shape[:2]
     for i, (x, y, w, h) in enumerate(b):
+        if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(w) and np.isfinite(h) and 0 < h < 1e5):
+            continue  # left black: the tracker counts such a box (non_finite_box, non_positive_size)
         u, bot = x + 0.5 * w, y + h
         c0, c1 = int(round(u - CROP_HALF_WIDTH * h)), int(round(u + CROP_HALF_WIDTH * h))
         r0, r1 = int(round(bot - CROP_ABOVE * h)), int(round(bot + CROP_BELOW * h))
@@ -115,8 +117,9 @@ class FootRefiner:
         heights (where a dataset's annotators put the box bottom relative to the lowest foot point, which is what
         VOC-style training boxes mark); top and columns kept."""
         out = np.atleast_2d(np.array(boxes, dtype=np.float64, copy=True))
-        if len(out):
-            out[:, 3] = np.maximum(out[:, 3] * (1.0 + self.offsets(rgb, out) + convention), 1.0)
+        ok = np.all(np.isfinite(out[:, :4]), axis=1) & (out[:, 3] > 0) if len(out) else np.zeros(0, bool)
+        if ok.any():  # other boxes pass unchanged, for the tracker to count
+            out[ok, 3] = np.maximum(out[ok, 3] * (1.0 + self.offsets(rgb, out[ok]) + convention), 1.0)
         return out
 
     def save(self, path: str | Path) -> None:
