@@ -49,6 +49,9 @@ class PipelineSpec:
     video: Path | None = None
     video_fps: float = 10.0
     site: str = "default"
+    hops: bool = False
+    """Also time each frame's waits between stages (``Probe`` ``hops``: it subscribes to frames, proposals and
+    detections)."""
     extra_env: dict[str, str] = field(default_factory=dict)
     viewer: bool = False
     viewer_port: int = 8765
@@ -106,7 +109,7 @@ def run_pipeline(spec: PipelineSpec, log: Any = print,
     spec.out_dir.mkdir(parents=True, exist_ok=True)
     with Launcher(spec.out_dir / "logs", site=spec.site) as launcher:
         probe = Probe(launcher.endpoint, spec.site, spec.video, spec.video_fps, str(spec.calibration),
-                      str(spec.map_yaml), spec.start[:2])
+                      str(spec.map_yaml), spec.start[:2], hops=spec.hops)
         page = client = None
         try:
             names = []

@@ -1,5 +1,6 @@
 """An observer of a running pipeline: per-frame stage timings and end-to-end latency from the Tracks
-messages, every service's latest ServiceStats, and optionally an annotated output video.
+messages, every service's latest ServiceStats, optionally each frame's waits between stages (``hops``) and an
+annotated output video.
 
 Used by ``pdnav run`` (video + timing summary) and ``pdnav bench pipeline`` (figures). It only reads.
 """
@@ -13,11 +14,16 @@ from typing import Any
 
 import numpy as np
 
-from pdnav_core.schema import Detections, Frame, Plan, RobotPose, ServiceStats, Tracks
+from pdnav_core.schema import Detections, Frame, Plan, Proposals, RobotPose, ServiceStats, Tracks
 from pdnav_core.stream.hold import HoldBuffer
 from services.common import ServiceRuntime, ZenohOptions
 
 MAX_HELD_FRAMES = 200
+HOPS = (("proposal", "frame", "proposals", ("decode", "acf")),
+        ("verifier", "proposals", "detections", ("verify_decode", "verify")),
+        ("tracker", "detections", "tracks", ("track",)))
+"""(stage, the message it takes, the message it sends, its timing keys): a stage's wait is the time from its input's
+arrival here to its output's, less its own timing: queueing behind the frame before plus the two transfers."""
 
 
 def _percentiles(values: list[float]) -> dict[str, float]:
@@ -33,7 +39,7 @@ class Probe:
 
     def __init__(self, endpoint: str, site: str, video: Path | None = None, video_fps: float = 10.0,
                  calibration: str | None = None, map_yaml: str | None = None,
-                 robot_xy: tuple[float, float] | None = None) -> None:
+                 robot_xy: tuple[float, float] | None = None, hops: bool = False) -> None:
         zenoh = ZenohOptions(instance="probe", site=site, prefix="pdnav", zenoh_mode="client", connect=(endpoint,))
         self.rt = ServiceRuntime("probe", zenoh)
         self.lock = threading.Lock()
@@ -51,7 +57,13 @@ class Probe:
         self._dets: HoldBuffer[tuple[str, int], Detections] = HoldBuffer(MAX_HELD_FRAMES)
         self.pose: RobotPose | None = None
         self.written = 0
+        self._arrived: HoldBuffer[tuple[str, int], dict[str, float]] = HoldBuffer(MAX_HELD_FRAMES)
+        self.waits: dict[str, list[float]] = {stage: [] for stage, *_ in HOPS}
         k = self.rt.keys
+        if hops:
+            for msg_type, kind in ((Frame, "frame"), (Proposals, "proposals"), (Detections, "detections")):
+                self.rt.consume(k.cam("*", kind), lambda _key, payload, t=msg_type, n=kind: self._arrive(t, n, payload),
+                                latest=MAX_HELD_FRAMES)
         if video is not None:
             self._setup_video(calibration, map_yaml)
             self.rt.consume(k.cam("*", "frame"), self._on_frame, latest=MAX_HELD_FRAMES)
@@ -82,11 +94,25 @@ class Probe:
     def _on_detections(self, _key: str, payload: bytes) -> None:
         self._hold(self._dets, Detections.decode(payload))
 
+    def _arrive(self, msg_type: type[Frame | Proposals | Detections], kind: str, payload: bytes) -> None:
+        now = time.time()
+        msg = msg_type.decode(payload)
+        with self.lock:
+            seen = self._arrived.get((msg.camera, msg.seq))
+            if seen is None:
+                seen = {}
+                self._arrived.put((msg.camera, msg.seq), seen)
+            seen[kind] = now
+
     def _on_tracks(self, _key: str, payload: bytes) -> None:
         now = time.time()
         msg = Tracks.decode(payload)
         with self.lock:
             self.arrivals.append((now, msg.stamp, msg.camera, msg.seq))
+            seen = {**(self._arrived.pop((msg.camera, msg.seq)) or {}), "tracks": now}
+            for stage, before, after, keys in HOPS:
+                if before in seen and after in seen:
+                    self.waits[stage].append(seen[after] - seen[before] - sum(msg.timing.get(k, 0.0) for k in keys))
             for stage, seconds in msg.timing.items():
                 self.stage_times.setdefault(stage, []).append(seconds)
             self.track_ids.update(t.id for t in msg.tracks)
@@ -153,6 +179,7 @@ class Probe:
         with self.lock:
             rows = [a for a in self.arrivals if a[0] >= since]
             stages = {k: list(v) for k, v in self.stage_times.items()}
+            waits = {k: list(v) for k, v in self.waits.items() if v}
             stats = dict(self.stats)
         out: dict[str, Any] = {"frames_tracked": len(rows)}
         if len(rows) >= 2:
@@ -160,6 +187,8 @@ class Probe:
             out["fps"] = (len(rows) - 1) / span if span > 0 else 0.0
         out["latency_capture_to_tracks"] = _percentiles([a - s for a, s, _, _ in rows])
         out["stages"] = {k: _percentiles(v) for k, v in sorted(stages.items())}
+        if waits:
+            out["waits"] = {k: _percentiles(v) for k, v in waits.items()}
         out["services"] = {
             f"{svc}/{inst}": {"counters": s.counters, "errors": s.errors} for (svc, inst), s in sorted(stats.items())
         }

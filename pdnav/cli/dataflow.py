@@ -42,6 +42,9 @@ def _print_summary(summary: dict) -> None:
     for stage, s in summary["stages"].items():
         if s.get("n"):
             print(f"{stage:<14}{s['n']:>6}{s['p50_ms']:>10.2f}{s['p99_ms']:>10.2f}{s['mean_ms']:>10.2f}")
+    for stage, s in summary.get("waits", {}).items():  # queueing before the stage plus its two transfers
+        if s.get("n"):
+            print(f"{'wait ' + stage:<14}{s['n']:>6}{s['p50_ms']:>10.2f}{s['p99_ms']:>10.2f}{s['mean_ms']:>10.2f}")
     for name, s in summary["services"].items():
         c = s["counters"]
         print(f"{name:<22} processed {c.get('processed', 0):>5}  published {c.get('published', 0):>5}  "
@@ -102,7 +105,7 @@ def _bench(args: argparse.Namespace) -> int:
                 pace="max", loop=True, max_in_flight=args.max_in_flight or k + 1,
                 duration=args.duration, warmup=args.warmup, site=f"bench{k}" + ("" if observer == "none" else observer),
                 viewer=observer == "viewer", viewer_port=free_port(), viewer_page=True,
-                foxglove=observer == "foxglove", foxglove_port=free_port(), foxglove_client=True,
+                foxglove=observer == "foxglove", foxglove_port=free_port(), foxglove_client=True, hops=True,
             )
             print(f"== K={k} proposal worker(s){OBSERVED[observer]}, "
                   f"{args.duration:.0f} s after {args.warmup:.0f} s warm-up, "
@@ -113,7 +116,9 @@ def _bench(args: argparse.Namespace) -> int:
         _print_summary(summary)
         lat = summary["latency_capture_to_tracks"]
         results[name] = {"fps": round(summary.get("fps", 0.0), 2), "p50_ms": round(lat.get("p50_ms", 0.0), 1),
-                         "p99_ms": round(lat.get("p99_ms", 0.0), 1), "frames": summary["frames_tracked"]}
+                         "p99_ms": round(lat.get("p99_ms", 0.0), 1), "frames": summary["frames_tracked"],
+                         "stage_p50_ms": {k: round(v["p50_ms"], 2) for k, v in summary["stages"].items() if v.get("n")},
+                         "wait_p50_ms": {k: round(v["p50_ms"], 2) for k, v in summary.get("waits", {}).items()}}
         if "foxglove_client" in summary:
             results[name]["foxglove_messages"] = sum(summary["foxglove_client"]["messages"].values())
         if observer != "none":  # the observer's own CPU time (its stats counter cpu_ms) over the run's wall time
@@ -209,7 +214,10 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
     b = groups["bench"].add_parser("pipeline", help="full pipeline over Zenoh: FPS and capture->tracks latency",
                                    description="Runs the five services as processes on TUD-Stadtmitte as fast "
                                                "as they go (closed loop, a few frames in flight) and reports "
-                                               "sustained FPS and capture->tracks latency p50/p99 for each K.")
+                                               "sustained FPS and capture->tracks latency p50/p99 for each K, "
+                                               "each stage's time and each stage's wait (from its input's "
+                                               "arrival to its output's, less the stage's time: queueing and "
+                                               "transfers).")
     add_input(b, BENCH_INPUT_HELP, default=shared_default(*BENCH_SEQUENCE))
     b.add_argument("--viewer", action="store_true",
                    help="run each K without and with the viewer (plus one page polling it) and report the FPS ratio")
