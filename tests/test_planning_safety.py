@@ -78,15 +78,6 @@ def test_non_yielding_walker_into_a_stopped_robot_is_evaded():
     assert unsafe < 0  # the same walk without the layer's look-ahead is a collision
 
 
-def test_a_walker_who_speeds_up_is_evaded_before_the_tracked_speed_says_so():
-    """A walker 4.5 m away heads at a standing robot at a tracked 1.0 m/s: at that speed standing stays clear for
-    the 3 s horizon, at 1.3 times it (the default ``evade_speedup``) it does not."""
-    walker = [Person(7.5, 5.0, -1.0, 0.0, id=1)]
-    pose = np.array([3.0, 5.0, 0.0])
-    assert _layer(evade_speedup=1.0).command(pose, 0.0, 0.0, walker, 0.0)[2] == "stop"
-    assert _layer().command(pose, 0.0, 0.0, walker, 0.0)[2] == "evade"
-
-
 def test_evasion_stays_out_of_walls():
     """In a 1.6 m corridor a walker on the centre line cannot be passed: the robot makes for the side, as far
     as the wall allows and never into it."""
@@ -128,7 +119,5 @@ def test_dropped_track_is_coasted_then_forgotten():
 def test_bad_parameters_are_refused():
     with pytest.raises(ConfigError, match="margin_m"):
         SafetyParams(margin_m=-1).validate()
-    with pytest.raises(ConfigError, match="evade_speedup"):
-        SafetyParams(evade_speedup=0.5).validate()
     with pytest.raises(ConfigError, match="max_speed"):
         SafetyLayer(_open(), 0.25, 0.0, 1.5)

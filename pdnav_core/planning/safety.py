@@ -14,12 +14,10 @@ walk on at their tracked velocity, their track first brought forward by its age 
 1. **slow down**: the largest share ``s`` of the follower's command ``(s v, s w)`` (same curvature) that stays
    clear for ``stop_horizon_s`` and does not drive the robot's centre into a wall within ``wall_horizon_s`` (a
    follower cutting a door's corner from the inflated band would);
-2. **stop** (turning in place is allowed) when standing still stays clear for ``evade_horizon_s``, of each
-   person at the tracked velocity and at ``evade_speedup`` times it (people speed up; tracks lag);
+2. **stop** (turning in place is allowed) when standing still stays clear for ``evade_horizon_s``;
 3. **evade**: someone would walk into the stopped robot (a person who does not yield), so it picks, from a
    window of speeds (backwards included) and turn rates, each driven for ``evade_move_s`` and then standing
-   (get out of the way, then wait; long enough to turn and drive off a walker's line rather than run ahead of
-   them), the command with the most slack, as in 2., over ``evade_horizon_s`` (counted up to
+   (get out of the way, then wait), the command with the most slack over ``evade_horizon_s`` (counted up to
    ``evade_buffer_m``) that does not enter the inflated static map, less ``evade_nearness`` times its distance
    ``|dv| + 0.3 |dw|`` from the follower's command (from the last evasive command while evading, so that it does
    not chatter between sides).
@@ -50,12 +48,9 @@ class SafetyParams:
     margin_growth: float = 0.1  #: extra clearance per second of prediction (velocity uncertainty) [m/s]
     stop_horizon_s: float = 1.5  #: the (slowed) follower command must stay clear this long [s]
     evade_horizon_s: float = 3.0  #: a stopped robot evades a person predicted to reach it within this [s]
-    evade_speedup: float = 1.3
-    """Standing and evading keep clear of each person also walking this many times faster than tracked: people
-    speed up, and a track lags behind an accelerating person (latency, smoothing)."""
     reverse_speed: float = 0.3  #: fastest backwards speed when evading [m/s]
     evade_speed: float = 1.0  #: fastest forward speed when evading (at most the robot's) [m/s]
-    evade_move_s: float = 2.0  #: an evasive command is rolled out for this long, then the robot stands [s]
+    evade_move_s: float = 1.0  #: an evasive command is rolled out for this long, then the robot stands [s]
     speed_steps: int = 6  #: slow-down shares and evasion speeds tried
     turn_steps: int = 7  #: evasion turn rates tried, from -max to +max
     evade_buffer_m: float = 0.3  #: evading, extra slack up to this is worth more than staying near the follower [m]
@@ -74,7 +69,6 @@ class SafetyParams:
             "turn_steps": self.turn_steps >= 2, "memory_s": self.memory_s >= 0, "dt": self.dt > 0,
             "wall_horizon_s": self.wall_horizon_s > 0,
             "evade_buffer_m": self.evade_buffer_m >= 0, "evade_nearness": self.evade_nearness >= 0,
-            "evade_speedup": self.evade_speedup >= 1,
         }
         for name, ok in checks.items():
             if not ok:
@@ -180,7 +174,6 @@ class SafetyLayer:
                 k = int(ok[0])
                 return float(nominal[k, 0]), float(nominal[k, 1]), ("follow" if k == 0 else "slow")
         stop = np.array([[0.0, w]])
-        crowd = np.vstack([crowd, np.hstack([crowd[:, :2], p.evade_speedup * crowd[:, 2:]])])  # or faster
         if self._slack(pose, stop, crowd, p.evade_horizon_s)[0] >= 0:
             return 0.0, float(w), "stop"
         window = np.vstack([self._window, [[v, w]], stop])
