@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -21,10 +20,6 @@ from services.common import ServiceRuntime, ZenohOptions
 from services.config import group, option
 from services.proposal import WARMUP_IMAGE
 from services.workers import LimitOptions, Share, StageOutput, WorkerOptions
-
-if TYPE_CHECKING:
-    from pdnav_core.verifier import Verifier
-
 
 @dataclass
 class VerifierConfig:
@@ -43,16 +38,6 @@ class VerifierConfig:
     workers: WorkerOptions = group(WorkerOptions, "worker share", gap_patience=8)
     """Fed by several proposal workers, its input may arrive out of order: a gap is a loss only 8 frames later."""
     zenoh: ZenohOptions = group(ZenohOptions, "zenoh and keys")
-
-
-def cnn_candidates(verifier: Verifier, boxes: np.ndarray) -> np.ndarray:
-    """The proposals whose fate the CNN decides. Paper mode and the veto rule (the CNN can only lower a score)
-    drop every proposal scoring below the threshold whatever the CNN says, so those need no crop, and a frame
-    with none above it needs no decode; the two-sided rule or no threshold: all of them."""
-    fusion, thr = verifier.fusion, verifier.threshold
-    lowers_only = verifier.mode == "paper" or (verifier.mode == "fused" and fusion is not None and fusion.veto
-                                               and fusion.cnn_weight >= 0)
-    return boxes[boxes[:, 4] >= thr] if lowers_only and thr is not None else boxes
 
 
 def serve(config: VerifierConfig) -> int:
@@ -82,7 +67,7 @@ def serve(config: VerifierConfig) -> int:
             return
         if props.frame is None:
             raise SchemaError(f"proposals {props.camera}#{props.seq}: no frame attached, cannot verify")
-        candidates = cnn_candidates(verifier, props.boxes)
+        candidates = verifier.cnn_candidates(props.boxes)
         rgb = props.frame.rgb(limits.max_pixels) if len(candidates) else None
         t1 = time.perf_counter()
         boxes = verifier.verify(rgb, candidates) if rgb is not None else np.empty((0, 5))

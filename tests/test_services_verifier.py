@@ -1,4 +1,4 @@
-"""The verifier service crops only the proposals whose fate the CNN decides (services.verifier.cnn_candidates)."""
+"""The verifier service crops only the proposals whose fate the CNN decides (``Verifier.cnn_candidates``)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,6 @@ from conftest import require_path
 from pdnav_core.acf import load_detector
 from pdnav_core.io.frames import read_image
 from pdnav_core.verifier import load_verifier
-from services.verifier import cnn_candidates
 
 
 def test_only_proposals_above_the_veto_threshold_reach_the_cnn(shared: Path) -> None:
@@ -24,18 +23,20 @@ def test_only_proposals_above_the_veto_threshold_reach_the_cnn(shared: Path) -> 
     for path in sorted(img1.glob("*.jpg"))[::40]:
         rgb = read_image(path)
         boxes = detector.detect(rgb)
-        cand = cnn_candidates(verifier, boxes)
+        cand = verifier.cnn_candidates(boxes)
         skipped += len(boxes) - len(cand)
         full, kept = verifier.verify(rgb, boxes), verifier.verify(rgb, cand)
         assert kept.shape == full.shape
         np.testing.assert_allclose(kept, full, rtol=0, atol=1e-4)
     assert skipped > 0  # these frames have proposals below the threshold
-    assert len(cnn_candidates(verifier, np.empty((0, 5)))) == 0  # nothing to verify: the service skips the decode
+    assert len(verifier.cnn_candidates(np.empty((0, 5)))) == 0  # nothing to verify: the service skips the decode
 
     low = np.array([[10.0, 10.0, 40.0, 100.0, verifier.threshold - 1.0]])
-    assert len(cnn_candidates(verifier, low)) == 0
+    assert len(verifier.cnn_candidates(low)) == 0
     two_sided = replace(verifier.fusion, veto=False)
     verifier.fusion = two_sided  # the CNN may lift a proposal: every one goes to it
-    assert len(cnn_candidates(verifier, low)) == 1
+    assert len(verifier.cnn_candidates(low)) == 1
     verifier.fusion, verifier.threshold = replace(two_sided, veto=True), None
-    assert len(cnn_candidates(verifier, low)) == 1
+    assert len(verifier.cnn_candidates(low)) == 1
+    verifier.mode = "paper"  # paper mode: the calibrated ACF threshold unless one is set
+    assert len(verifier.cnn_candidates(np.array([[10.0, 10.0, 40.0, 100.0, verifier.paper_threshold - 1.0]]))) == 0

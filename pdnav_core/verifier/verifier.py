@@ -108,6 +108,19 @@ class Verifier:
     def probabilities(self, rgb: np.ndarray, boxes: np.ndarray) -> np.ndarray:
         return 1.0 / (1.0 + np.exp(-self.logits(rgb, boxes).astype(np.float64)))
 
+    def cnn_candidates(self, boxes: np.ndarray) -> np.ndarray:
+        """The proposals whose fate the CNN decides. Paper mode and the veto rule (the CNN can only lower a
+        score) drop every proposal under the threshold whatever the CNN says, so those need no crop, and a
+        frame with none above it needs no decode; the two-sided rule, or no threshold: all of them."""
+        boxes = _check_boxes(boxes)
+        if self.mode == "paper":
+            thr = self.paper_threshold if self.threshold is None else self.threshold
+        elif self.fusion is not None and self.fusion.veto and self.fusion.cnn_weight >= 0:
+            thr = self.threshold
+        else:
+            thr = None
+        return boxes if thr is None else boxes[boxes[:, 4] >= thr]
+
     def verify(self, rgb: np.ndarray, boxes: np.ndarray, mode: str | None = None,
                threshold: float | None = None) -> np.ndarray:
         """Verified detections (m, 5) ``[x y w h score]``, sorted by decreasing score."""
