@@ -131,10 +131,21 @@ def test_people_blocking_a_door_give_no_path(room: OccupancyGrid) -> None:
     assert planner.plan((1.0, 3.0, 0.0), (9.0, 3.0)).ok
     blocked = planner.plan((1.0, 3.0, 0.0), (9.0, 3.0), [Person(5.0, 3.0)])
     assert blocked.status == "no_path" and "people" in blocked.reason
-    # a walker in the door 4 m ahead will have gone on when the robot gets there: only a standing person, or a
-    # walker within the robot's reach in lethal_horizon_s (2 s at 0.8 m/s), closes it
+    walker = [Person(5.0, 3.0, 0.0, 1.0)]
+    assert planner.plan((1.0, 3.0, 0.0), (9.0, 3.0), walker).status == "no_path"  # lethal_horizon_s 0: always
+
+
+def test_lethal_horizon_opens_a_door_a_far_walker_is_crossing(room: OccupancyGrid) -> None:
+    """With ``lethal_horizon_s`` a walker in the door 4 m ahead does not close it (they will have gone on when
+    the robot gets there); a standing person, or a walker within the robot's reach in 2 s at 0.8 m/s, does."""
+    occ = room.obstacle.copy()
+    occ[:, 100] = True
+    occ[55:65, 100] = False  # a 0.5 m gap
+    params = PlannerParams(robot_radius=0.1, social=SocialParams(lethal_horizon_s=2.0))
+    planner = HumanAwarePlanner(OccupancyGrid.from_array(occ, room.resolution), params)
     assert planner.plan((1.0, 3.0, 0.0), (9.0, 3.0), [Person(5.0, 3.0, 0.0, 1.0)]).ok
     assert planner.plan((4.0, 3.0, 0.0), (9.0, 3.0), [Person(5.0, 3.0, 0.0, 1.0)]).status == "no_path"
+    assert planner.plan((1.0, 3.0, 0.0), (9.0, 3.0), [Person(5.0, 3.0)]).status == "no_path"
 
 
 def test_goal_on_a_person_is_goal_blocked(room: OccupancyGrid) -> None:

@@ -85,10 +85,11 @@ class SocialParams:
     horizon_min_weight: float = 0.5  #: cost weight at the horizon end (1 at the current position)
     robot_speed: float = 0.8  #: robot speed for the arrival-time estimate of time-aware prediction (0 = off) [m/s]
     time_window_s: float = 1.5  #: slack around that arrival time [s]
-    lethal_horizon_s: float = 2.0
+    lethal_horizon_s: float = 0.0
     """A walking person's lethal core (at their current position) is marked only within the distance the robot
     covers at ``robot_speed`` in this time (plus the core): farther away they will have moved on, and their
-    time-aware soft cost charges where they will be (0 = always) [s]."""
+    time-aware soft cost charges where they will be (0 = always, the default: see README *Human-aware
+    planning* for the crowd benchmark with 2 s) [s]."""
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` naming the first parameter out of its range."""
