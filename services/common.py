@@ -44,6 +44,8 @@ ENV_SITE = "PDNAV_SITE"
 ENV_PREFIX = "PDNAV_PREFIX"
 MODES = ("peer", "client", "router")
 STATS_PERIOD_S = 1.0
+CLOSE_JOIN_S = 3.0
+"""Time all of a service's threads get, together, to finish at shutdown (a launcher waits 10 s for the exit)."""
 LOG_EVERY = 100
 """After the first 10 errors of a kind, only every LOG_EVERY-th one is logged (all are counted)."""
 COUNTER_MAX = 2**63 - 1
@@ -400,9 +402,13 @@ class ServiceRuntime:
         self.stop.set()
         for sub in self._subscribers:
             sub.undeclare()
+        deadline = time.monotonic() + CLOSE_JOIN_S
         for thread in self._threads:
             if thread is not threading.current_thread():
-                thread.join(timeout=5)
+                thread.join(timeout=max(deadline - time.monotonic(), 0.0))
+                if thread.is_alive():  # a daemon thread: it ends with the process, but say which one hung
+                    self.log.warning("%s %s: thread %s still busy at shutdown", self.service, self.instance,
+                                     thread.name)
         try:
             self.publish_stats()
         finally:

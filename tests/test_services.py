@@ -6,9 +6,11 @@ the worker share's counting and Zenoh configuration precedence as plain units.""
 from __future__ import annotations
 
 import json
+import logging
 import os
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -311,3 +313,23 @@ def test_two_proposal_workers_share_a_stream(tmp_path: Path) -> None:
         assert wait_until(lambda: len(got) >= 24, 20), f"only {len(got)} of 24 frames came out"
     seqs = sorted(Proposals.decode(b).seq for b in got)
     assert seqs == list(range(24)), seqs  # none twice, none lost
+
+
+def test_a_stuck_thread_does_not_hold_the_shutdown(caplog: pytest.LogCaptureFixture) -> None:
+    """close() gives all threads CLOSE_JOIN_S together (a launcher kills after 10 s), then names the stuck one."""
+    from services.common import CLOSE_JOIN_S, ServiceRuntime, ZenohOptions
+
+    zenoh = ZenohOptions(instance="stuck", site=f"stuck{os.getpid()}", prefix="pdnav", zenoh_mode="peer",
+                         listen=("tcp/127.0.0.1:0",))
+    rt = ServiceRuntime("tracker", zenoh)
+    release = threading.Event()
+    for name in ("a", "b", "c"):  # three stuck timers would have cost 3 x 5 s before
+        rt.every(0.01, lambda: release.wait(30), name)
+    time.sleep(0.1)
+    t0 = time.monotonic()
+    with caplog.at_level(logging.WARNING):
+        rt.close()
+    took = time.monotonic() - t0
+    release.set()
+    assert took < CLOSE_JOIN_S + 2.0
+    assert "tracker:a still busy at shutdown" in caplog.text
