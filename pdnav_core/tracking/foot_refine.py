@@ -31,6 +31,8 @@ CROP_ROWS, CROP_COLS = 48, 32
 CROP_HALF_WIDTH = 0.3
 CROP_ABOVE, CROP_BELOW = 0.45, 0.15
 """Crop geometry, in box heights about the bottom-middle point."""
+CROP_GEOMETRY = [CROP_ROWS, CROP_COLS, CROP_HALF_WIDTH, CROP_ABOVE, CROP_BELOW]
+"""The crop geometry as a model file's header records it (a file made for another one does not load)."""
 MAX_SHIFT = 0.15
 """Largest bottom move the model may predict (box heights): the crop sees at most this far below the box."""
 DEFAULT_MODEL = "foot_refine.pt"
@@ -101,15 +103,19 @@ class FootRefiner:
 
     def offsets(self, rgb: np.ndarray, boxes_xywh: np.ndarray) -> np.ndarray:
         """Predicted ``(b* - b) / h`` (n,) of boxes ``(n, 4+)``, clipped to ±MAX_SHIFT."""
-        import torch
-
         b = np.atleast_2d(np.asarray(boxes_xywh, dtype=np.float64))[:, :4]
         if len(b) == 0:
             return np.zeros(0)
         if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
             raise InputError(f"foot refinement needs an H×W×3 uint8 image, got {rgb.shape} {rgb.dtype}")
+        return self.crop_offsets(foot_crops(rgb, b))
+
+    def crop_offsets(self, crops: np.ndarray) -> np.ndarray:
+        """Predicted ``(b* - b) / h`` (n,) of foot crops (n, CROP_ROWS, CROP_COLS, 3), clipped to ±MAX_SHIFT."""
+        import torch
+
         with torch.inference_mode():
-            t = self.net(_tensor(foot_crops(rgb, b)))[:, 0].numpy().astype(np.float64)
+            t = self.net(_tensor(crops))[:, 0].numpy().astype(np.float64)
         return np.clip(t, -MAX_SHIFT, MAX_SHIFT)
 
     def refine(self, rgb: np.ndarray, boxes: np.ndarray, convention: float = 0.0) -> np.ndarray:
@@ -138,7 +144,7 @@ class FootRefiner:
             header = dict(blob["header"])
         except (OSError, RuntimeError, KeyError, TypeError, ValueError, pickle.UnpicklingError) as exc:
             raise ModelFormatError(f"{path}: not a pdnav foot-refinement model ({exc})") from None
-        want = {"version": FORMAT_VERSION, "crop": [CROP_ROWS, CROP_COLS, CROP_HALF_WIDTH, CROP_ABOVE, CROP_BELOW]}
+        want = {"version": FORMAT_VERSION, "crop": CROP_GEOMETRY}
         got = {k: header.get(k) for k in want}
         if got != want:
             raise ModelFormatError(f"{path}: foot-refinement model {got} does not match this code's {want}")
@@ -239,7 +245,7 @@ def _train(crops: np.ndarray, targets: np.ndarray, cfg: TrainConfig, log) -> Foo
             sched.step()
             total += float(loss.detach()) * len(idx)
         log(f"epoch {epoch + 1}/{cfg.epochs}: loss {total / len(x):.5f}")
-    header = {"version": FORMAT_VERSION, "crop": [CROP_ROWS, CROP_COLS, CROP_HALF_WIDTH, CROP_ABOVE, CROP_BELOW],
+    header = {"version": FORMAT_VERSION, "crop": list(CROP_GEOMETRY),
               "config": asdict(cfg), "samples": int(len(x))}
     return FootRefiner(net, header)
 
@@ -257,10 +263,6 @@ def scene_errors(refiner: FootRefiner, scenes: Sequence[tuple[Path, Path]], jitt
     ``(b* - b) / h`` and of the residual, and the number of boxes (one jitter draw per box)."""
     crops, t = scene_samples(scenes, Jitter(**{**asdict(jitter), "copies": 1}), seed)
     crops, t = crops[::2], t[::2]  # without the mirror images
-    import torch
-
-    with torch.inference_mode():
-        pred = np.clip(refiner.net(_tensor(crops))[:, 0].numpy(), -MAX_SHIFT, MAX_SHIFT)
-    res = t - pred
+    res = t - refiner.crop_offsets(crops)
     return {"boxes": int(len(t)), "before_std": float(np.std(t)), "before_mean": float(np.mean(t)),
             "after_std": float(np.std(res)), "after_mean": float(np.mean(res))}
