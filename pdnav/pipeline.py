@@ -37,6 +37,8 @@ class PipelineSpec:
     goal: tuple[float, float] = DEMO_GOAL
     acf_model: str = "default"
     verifier_model: str = "default"
+    foot_model: str = "default"
+    """The verifier's foot-row refinement (``pdnav serve verifier --foot-model``; 'none': off)."""
     proposal_workers: int = 1
     verifier_workers: int = 1
     pace: str = "realtime"
@@ -72,8 +74,9 @@ def _services(spec: PipelineSpec) -> list[tuple[str, str, list[str]]]:
         out.append(("proposal", f"proposal{i}", ["--acf-model", spec.acf_model, "--workers",
                                                  str(spec.proposal_workers), "--worker-index", str(i)]))
     for i in range(spec.verifier_workers):
-        out.append(("verifier", f"verifier{i}", ["--verifier-model", spec.verifier_model, "--workers",
-                                                 str(spec.verifier_workers), "--worker-index", str(i)]))
+        out.append(("verifier", f"verifier{i}", ["--verifier-model", spec.verifier_model, "--foot-model",
+                                                 spec.foot_model, "--workers", str(spec.verifier_workers),
+                                                 "--worker-index", str(i)]))
     out.append(("tracker", "tracker", ["--calibration", str(spec.calibration)]))
     out.append(("planner", "planner", ["--map", str(spec.map_yaml), "--start=" + ",".join(map(str, spec.start)),
                                        "--goal=" + ",".join(map(str, spec.goal))]))

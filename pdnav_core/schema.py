@@ -132,6 +132,12 @@ def _check_int(value: Any, where: str) -> int:
     return value
 
 
+def _check_bool(value: Any, where: str) -> bool:
+    if not isinstance(value, bool):
+        raise SchemaError(f"{where}: expected true or false, got {type(value).__name__}")
+    return value
+
+
 def _check_str(value: Any, where: str) -> str:
     if not isinstance(value, str):
         raise SchemaError(f"{where}: expected a string, got {type(value).__name__}")
@@ -323,6 +329,7 @@ KINDS: dict[str, Kind] = {
     "name": Kind(_unlimited(_check_name), _same, lambda: {"type": "string"},
                  "str (name: letters, digits, `_-.`)", _spec(_NAME), _kept),
     "str": Kind(_unlimited(_check_str), _same, lambda: {"type": "string"}, "str", _spec(str), _kept),
+    "bool": Kind(_unlimited(_check_bool), _same, lambda: {"type": "boolean"}, "bool", _spec(bool), _kept),
     "int": Kind(_unlimited(_check_int), int, lambda: dict(_COUNT), "int (>= 0)", _spec(_NONNEGATIVE), _kept),
     "float": Kind(_unlimited(_check_float), float, lambda: dict(_NUMBER), "float (finite)", _spec(_FINITE), _kept),
     # Foxglove's JSON-schema convention for binary fields (msgpack bin on the wire)
@@ -609,6 +616,9 @@ class Detections(Message):
                            "ACF units (paper mode: the ACF score; fused: ACF score + w * CNN logit)")
     timing: dict = _f("float_map", "s", "time spent per stage so far", {})
     skipped: list = _f("int_list", "", "sequence numbers known dropped upstream since the last message (no wait)", [])
+    foot_refined: bool = _f("bool", "", "the boxes' bottom edges were moved onto the feet by the foot-row refinement "
+                                        "(the verifier's, pdnav_core.tracking.foot_refine): the tracker takes them "
+                                        "with its refined foot-row noise and never refines them again", False)
 
     def check_limits(self, limits: Limits, where: str) -> None:
         self.boxes = clip_boxes(self.boxes, self.width, self.height, f"{where}.boxes")

@@ -142,11 +142,12 @@ def main(argv: list[str] | None = None) -> int:
     runs = []
     for values in itertools.product(*SWEEP.values()):
         s = dict(zip(SWEEP, values))
-        base = mot_world_params(measurement=s["measurement"], refined=s["refined"])
-        params = dataclasses.replace(base, floor_noise=dataclasses.replace(base.floor_noise, height_frac=s["height_frac"]),
-                                     accel_std=s["accel_std"], max_misses=s["max_misses"])
+        base = mot_world_params(measurement=s["measurement"])
+        noise = "refined_floor_noise" if s["refined"] else "floor_noise"
+        params = dataclasses.replace(base, accel_std=s["accel_std"], max_misses=s["max_misses"], **{
+            noise: dataclasses.replace(getattr(base, noise), height_frac=s["height_frac"])})
         dd = variants["refined_with_convention" if s["refined"] else "raw"]
-        runs.append({**s, **score(dd, cals, gt_path, n_frames, params, fps)})
+        runs.append({**s, **score(dd, cals, gt_path, n_frames, params, fps, s["refined"])})
         print(json.dumps(runs[-1]), file=sys.stderr)
     best = max(runs, key=lambda r: (r["mota"], r["idf1"]))
     command = (f"python scripts/foot_refine_study.py --det {args.det} --campus-det {args.campus_det} "

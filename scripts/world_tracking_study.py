@@ -144,10 +144,11 @@ def foot_height_vs_foot(cal: Calibration, g: np.ndarray, d: np.ndarray, params: 
 
 
 def score(dets: dict[int, np.ndarray], cals: dict[str, Calibration], gt_path: Path, n_frames: int,
-          params: WorldTrackerParams, fps: float) -> dict[str, float]:
-    """World MOTA, IDF1 (%) and MOTP (m) at 1 m of ``pdnav track --calibration`` with ``params``."""
+          params: WorldTrackerParams, fps: float, foot_refined: bool = False) -> dict[str, float]:
+    """World MOTA, IDF1 (%) and MOTP (m) at 1 m of ``pdnav track --calibration`` with ``params`` (``foot_refined``:
+    the detections' bottoms were refined)."""
     frames = ((f, dets.get(f, np.zeros((0, 5)))) for f in range(1, n_frames + 1))
-    res = track_world_sequence(frames, cals, next(iter(cals)), params, fps, MOT_COAST)
+    res = track_world_sequence(frames, cals, next(iter(cals)), params, fps, MOT_COAST, foot_refined)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "res.txt"
         write_mot_results(out, res.rows, res.floor)

@@ -15,8 +15,9 @@ VTEST = "/usr/share/doc/opencv-doc/examples/data/vtest.avi"
 BENCH_SEQUENCE = ("datasets", "mot15", "TUD-Stadtmitte")
 """The benchmarks' input, under the shared data folder."""
 OBSERVED = {"none": "", "viewer": " + viewer and one open page",
-            "foxglove": " + Foxglove server and one client subscribed to every channel"}
-"""What each ``pdnav bench pipeline`` run adds to the pipeline, as its header says."""
+            "foxglove": " + Foxglove server and one client subscribed to every channel",
+            "nofoot": " without the verifier's foot-row refinement (--foot-model none)"}
+"""What each ``pdnav bench pipeline`` run adds to (or, ``nofoot``, takes from) the pipeline, as its header says."""
 BENCH_INPUT_HELP = "MOT sequence or video (the default is mot15/TUD-Stadtmitte in the shared folder, $PDNAV_SHARED)"
 
 
@@ -92,7 +93,7 @@ def _bench(args: argparse.Namespace) -> int:
 
     source = _existing(args.input)
     results = {}
-    observers = ["none"] + ["viewer"] * args.viewer + ["foxglove"] * args.foxglove
+    observers = ["none"] + ["viewer"] * args.viewer + ["foxglove"] * args.foxglove + ["nofoot"] * args.no_foot_too
     rounds = [f"_r{r + 1}" if args.rounds > 1 else "" for r in range(args.rounds)]
     runs = [(k, observer, rnd) for rnd in rounds for k in args.proposal_workers for observer in observers]
     for k, observer, rnd in runs:
@@ -102,6 +103,7 @@ def _bench(args: argparse.Namespace) -> int:
                 input=source, out_dir=Path(tmp), calibration=DEMO_DIR / "tud_stadtmitte_calibration.yaml",
                 map_yaml=DEMO_DIR / "tud_stadtmitte_map.yaml", start=(2.0, 1.0, 0.0), goal=(18.0, 12.0),
                 acf_model=args.acf_model, verifier_model=args.verifier_model, proposal_workers=k,
+                foot_model="none" if observer == "nofoot" else "default",
                 pace="max", loop=True, max_in_flight=args.max_in_flight or k + 1,
                 duration=args.duration, warmup=args.warmup, site=f"bench{k}" + ("" if observer == "none" else observer),
                 viewer=observer == "viewer", viewer_port=free_port(), viewer_page=True,
@@ -121,7 +123,7 @@ def _bench(args: argparse.Namespace) -> int:
                          "wait_p50_ms": {k: round(v["p50_ms"], 2) for k, v in summary.get("waits", {}).items()}}
         if "foxglove_client" in summary:
             results[name]["foxglove_messages"] = sum(summary["foxglove_client"]["messages"].values())
-        if observer != "none":  # the observer's own CPU time (its stats counter cpu_ms) over the run's wall time
+        if observer in ("viewer", "foxglove"):  # the observer's own CPU time (its stats counter cpu_ms) over the run's wall time
             cpu_ms = summary["services"].get(f"{observer}/{observer}", {}).get("counters", {}).get("cpu_ms", 0)
             results[name][f"{observer}_cpu_pct"] = round(100 * cpu_ms / 1e3 / wall, 1)
     line = {"bench": "pipeline", "input": Path(source).name, "duration_s": args.duration, **results}
@@ -224,6 +226,9 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
     b.add_argument("--foxglove", action="store_true",
                    help="run each K without and with the Foxglove server (plus one client subscribed to every "
                         "channel) and report the FPS ratio; the client needs the websockets library")
+    b.add_argument("--no-foot-too", action="store_true",
+                   help="run each K also without the verifier's foot-row refinement (--foot-model none), right "
+                        "after the run with it, and report the FPS ratio")
     b.add_argument("--proposal-workers", type=_k_values, default="1,2", metavar="K,...",
                    help="comma-separated K values to compare")
     b.add_argument("--duration", type=float, default=20.0, help="measured seconds per K")

@@ -121,11 +121,9 @@ def _detections(args: argparse.Namespace):
     from pdnav_core.io.frames import open_source
     from pdnav_core.tracking.presets import MOT_FOOT_CONVENTION
 
-    refiner = None
-    if not args.image_plane and args.foot_model != "none":
-        from pdnav_core.tracking.foot_refine import load_foot_refiner
+    from pdnav_core.tracking.foot_refine import foot_refiner_of
 
-        refiner = load_foot_refiner(args.foot_model)
+    refiner = None if args.image_plane else foot_refiner_of(args.foot_model)
     if args.det:
         from pdnav_core.io.mot import read_detections
 
@@ -185,8 +183,8 @@ def _track(args: argparse.Namespace) -> int:
         cam = args.camera or (next(iter(cals)) if len(cals) == 1 else None)
         if cam not in cals:
             raise ConfigError(f"--camera must name one of {sorted(cals)}")
-        params = mot_world_params(args.association, args.min_score, args.measurement, args.foot_model != "none")
-        res = track_world_sequence(_detections(args), cals, cam, params, fps, coast)
+        params = mot_world_params(args.association, args.min_score, args.measurement)
+        res = track_world_sequence(_detections(args), cals, cam, params, fps, coast, args.foot_model != "none")
         if res.rejections:
             log.info("rejections: %s", dict(res.rejections))
         write_mot_results(args.out, res.rows, res.floor)

@@ -59,7 +59,8 @@ class LiveTracker:
         time policy refused it (counted in the tracker's rejections)."""
         t0 = time.perf_counter()
         robot_pose = (robot.x, robot.y, robot.theta) if robot else None
-        self.tracker.add_detections(det.camera, det.stamp, det.boxes, robot_pose=robot_pose, now=now)
+        self.tracker.add_detections(det.camera, det.stamp, det.boxes, robot_pose=robot_pose, now=now,
+                                    foot_refined=det.foot_refined)
         stamp = self.tracker.admitted_stamp
         if stamp is None:
             return None

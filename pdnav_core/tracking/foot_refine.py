@@ -257,6 +257,12 @@ def load_foot_refiner(name: str | Path = "default") -> FootRefiner:
     return FootRefiner.load(model_path(DEFAULT_MODEL) if str(name) == "default" else Path(name))
 
 
+def foot_refiner_of(name: str | Path) -> FootRefiner | None:
+    """The refiner an option names, as ``pdnav track --foot-model`` and the verifier service's take it: ``'none'``
+    (no refinement: None), ``'default'`` or a model file."""
+    return None if str(name) == "none" else load_foot_refiner(name)
+
+
 def scene_errors(refiner: FootRefiner, scenes: Sequence[tuple[Path, Path]], jitter: Jitter = Jitter(),
                  seed: int = 1) -> dict[str, float]:
     """Bottom-row error (box heights) of jittered annotated boxes before and after refinement: the std and mean of

@@ -27,14 +27,16 @@ class WorldResults:
 
 
 def track_world_sequence(frames: Iterable[tuple[int, np.ndarray]], calibrations: dict[str, Calibration], camera: str,
-                         params: WorldTrackerParams, fps: float, coast: int) -> WorldResults:
+                         params: WorldTrackerParams, fps: float, coast: int,
+                         foot_refined: bool = False) -> WorldResults:
     """Track ``(frame, boxes (n, 5))`` pairs (1-based frames, stamps ``frame / fps``) seen by ``camera``; report the
-    confirmed tracks, including those missed for up to ``coast`` frames (their predicted position)."""
+    confirmed tracks, including those missed for up to ``coast`` frames (their predicted position).
+    ``foot_refined``: the boxes' bottoms were refined (``WorldTracker.add_detections``)."""
     tracker = WorldTracker(calibrations, params)
     rows: list[tuple] = []
     floor: list[tuple[float, float]] = []
     for frame, boxes in frames:
-        tracker.add_detections(camera, frame / fps, boxes)
+        tracker.add_detections(camera, frame / fps, boxes, foot_refined=foot_refined)
         people = [t for t in tracker.tracks_at(frame / fps, confirmed_only=True) if t.misses <= coast]
         rows += [(frame, t.id, *t.last_box[:4], 1.0) for t in people]
         floor += [(t.x, t.y) for t in people]

@@ -15,8 +15,8 @@ is twice the per-frame error of the detector's foot row measured there (``result
 those errors last for seconds, and a filter that takes them as white noise must weigh each frame less. A larger
 foot-row noise needs a larger ``max_position_std``, or tracks of people 20-30 m away are deleted as soon as they are
 born. The ``foot`` measurement is kept: that camera is at head height, where the head row carries no range.
-With the foot refinement (``refined=True``, ``pdnav track``'s default) the foot rows are better and the chosen
-noise is smaller (2% of the box height), chosen on TUD-Stadtmitte by ``scripts/foot_refine_study.py``
+With the foot refinement (``pdnav track``'s default; ``refined_floor_noise``) the foot rows are better and the
+chosen noise is smaller (2% of the box height), chosen on TUD-Stadtmitte by ``scripts/foot_refine_study.py``
 (``results/foot_refine_study.json``): of its 64 runs the best MOTA (68.5, IDF1 73.3) came with ``accel_std`` 0.5;
 the default 1.0 kept here gives MOTA 67.4, IDF1 79.2, meeting the IDF1 and MOTP targets where 0.5 meets only MOTP.
 The bottom convention ``MOT_FOOT_CONVENTION`` was measured on TUD-Campus.
@@ -59,15 +59,16 @@ MOT_WORLD_REFINED_NOISE = FloorNoise(height_frac=0.02)
 
 
 def mot_world_params(association: str = "nn", min_score: float | None = None,
-                     measurement: str = "foot", refined: bool = False) -> WorldTrackerParams:
+                     measurement: str = "foot") -> WorldTrackerParams:
     """World-frame parameters for 25 fps pedestrian sequences (offline: no reorder window); the MOT confirmation
-    and deletion rules of the WorldTrackerParams defaults, a wider foot-row noise and position limit. ``refined``:
-    for boxes whose bottoms the foot refinement moved (``pdnav track`` by default), a smaller foot-row noise."""
+    and deletion rules of the WorldTrackerParams defaults, a wider foot-row noise and position limit, and a smaller
+    one for boxes whose bottoms the foot refinement moved (``pdnav track`` by default)."""
     return WorldTrackerParams(
         association=association,  # type: ignore[arg-type]
         min_score=MOT_MIN_SCORE if min_score is None else min_score,
         reorder_window_s=0.0,
-        floor_noise=MOT_WORLD_REFINED_NOISE if refined else MOT_WORLD_FLOOR_NOISE,
+        floor_noise=MOT_WORLD_FLOOR_NOISE,
+        refined_floor_noise=MOT_WORLD_REFINED_NOISE,
         max_position_std=3.0,
         measurement=measurement,  # type: ignore[arg-type]
     )

@@ -171,12 +171,14 @@ class WorldTracker:
         boxes_xywhs: np.ndarray,
         robot_pose: Sequence[float] | RigidTransform | None = None,
         now: float | None = None,
+        foot_refined: bool = False,
     ) -> int:
         """Queue one camera frame's detections ``(n, 5)`` = x, y, w, h, score (px) taken at ``stamp_s`` (s).
 
         ``robot_pose`` is the robot's world pose ``(x, y, yaw)`` (or a world←robot RigidTransform) at the
         frame's stamp; robot-mounted cameras need it. ``now`` is the tracker's clock (s, the stamps' epoch) for
-        the time policy; None (offline) trusts the stamps. Returns the number of boxes accepted; everything
+        the time policy; None (offline) trusts the stamps. ``foot_refined``: the boxes' bottoms were moved onto
+        the feet (``foot_refine``), so their foot rows take ``refined_floor_noise``. Returns the number of boxes accepted; everything
         else is counted in ``rejections``. Fuses whatever the reorder buffer releases.
         """
         self.admitted_stamp = None
@@ -198,12 +200,12 @@ class WorldTracker:
         boxes = clean_boxes(boxes_xywhs, self.rejections, self.params.min_score, where)
         if boxes is None:
             return 0
+        noise = self.params.refined_floor_noise if foot_refined else self.params.floor_noise
         if self.params.measurement == "foot_height":
-            floor = fuse_foot_and_height(cal.camera, world_from_cam, boxes[:, :4], self.params.floor_noise,
-                                         self.params.height_prior)
+            floor = fuse_foot_and_height(cal.camera, world_from_cam, boxes[:, :4], noise, self.params.height_prior)
             reason, why = "no_floor_fit", "no usable range cue, or the fit is too uncertain"
         else:
-            floor = project_boxes(cal.camera, world_from_cam, boxes[:, :4], self.params.floor_noise)
+            floor = project_boxes(cal.camera, world_from_cam, boxes[:, :4], noise)
             reason, why = "ray_misses_floor", "foot ray misses the floor ahead"
         reject(self.rejections, reason, int((~floor.valid).sum()), f"{where}: {why}", logging.DEBUG)
         lo, hi = self.params.height_range
