@@ -29,6 +29,8 @@ class ProposalConfig:
     acf_model: str = option("default", "ACF detector: 'default' (the shipped 100-px + 50-px pair, people from 50 px), "
                                        "'large' (the 100-px model alone), 'upsampled' (it with one upsampled octave), "
                                        "LARGE.npz+SMALL.npz or a model file (.npz, or a toolbox .mat)")
+    acf_threads: int = option(2, "threads of one frame's ACF detection: its pyramid groups and cascades run in "
+                                 "parallel (the same boxes as on one thread); 1 = all on the receiving thread")
     limits: LimitOptions = group(LimitOptions, "input bounds")
     workers: WorkerOptions = group(WorkerOptions, "worker share")
     zenoh: ZenohOptions = group(ZenohOptions, "zenoh and keys")
@@ -42,7 +44,7 @@ def serve(config: ProposalConfig) -> int:
     cv2.setNumThreads(1)  # one core per worker (scaling is by workers); OpenCV would split each decode over all
     share = Share(config.workers)
     limits = config.limits.limits()
-    detector = load_detector(config.acf_model)
+    detector = load_detector(config.acf_model, threads=config.acf_threads)
     detector.detect(WARMUP_IMAGE)  # compiles the jitted kernels before the first real frame
     rt = ServiceRuntime("proposal", config.zenoh)
     share.follow(rt)

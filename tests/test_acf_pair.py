@@ -10,7 +10,7 @@ import pytest
 
 from pdnav_core.acf.detector import DEFAULT_MODEL, SMALL_MODEL, AcfDetector, load_detector, load_model_any
 from pdnav_core.acf.pair import AcfPairDetector, check_pair
-from pdnav_core.errors import InputError, ModelFormatError
+from pdnav_core.errors import ConfigError, InputError, ModelFormatError
 from pdnav_core.eval.suites import scale_image
 from pdnav_core.io.frames import read_image
 
@@ -107,3 +107,34 @@ def test_pair_offset_cli_writes_a_calibrated_small_model(shared: Path, tmp_path:
     assert text.count("offset ") == 3 and "<- best" in text
     m = load_model(out)
     assert m.info["score_offset"] == best and m.opts.casc_thr == pytest.approx(load_model_any("small").opts.casc_thr + best)
+
+
+def test_threads_give_the_same_windows_in_the_same_order(half_frame: np.ndarray, shared: Path) -> None:
+    """On a pool of 2 or 3 threads (pyramid groups and cascades in parallel), the pair, the 100-px model and the
+    upsampled octave give exactly the windows of one thread, in scan order; a thread count below 1 is refused."""
+    full = read_image(shared / "datasets" / "mot15" / "TUD-Stadtmitte" / "img1" / "000050.jpg")
+    for spec in ("default", "large", "upsampled"):
+        one = load_detector(spec)
+        for threads in (2, 3):
+            pooled = load_detector(spec, threads=threads)
+            for image in (half_frame, full):
+                np.testing.assert_array_equal(pooled.detect_raw(image), one.detect_raw(image))
+    assert load_detector("default", threads=2).detect(np.zeros((40, 30, 3), np.uint8)).shape == (0, 5)
+    with pytest.raises(ConfigError, match="ACF threads"):
+        load_detector("default", threads=0)
+
+
+def test_small_images_get_the_small_models_levels_down_to_half_scale(half_frame: np.ndarray) -> None:
+    """On an image under 200 px tall the large model's pyramid stops above scale 0.5 (at 100 px / height); the
+    pair's goes on for the small model, whose windows then reach 100 px, while a 640x480 frame's pyramid is the
+    large model's own (its lowest level, 100/480, is below 0.5 already)."""
+    pair = load_detector("default")
+    image = scale_image(half_frame, 0.6)  # 144 x 192: the large model's pyramid ends at scale 0.69 (72-px windows)
+    opts = pair.pyramid_options(*image.shape[:2])
+    assert opts.min_ds == pair.small.model.opts.pyramid.min_ds
+    assert pair.pyramid_options(480, 640) == pair.model.opts.pyramid
+    raw = pair.detect_raw(image)
+    alone = AcfDetector(load_model_any("large")).detect_raw(image)
+    small_heights = raw[alone.shape[0]:, 4]
+    assert small_heights.max() > 85 and small_heights.max() < 100  # without: 72
+    np.testing.assert_array_equal(raw[: alone.shape[0], 1:], alone[:, 1:])

@@ -107,3 +107,28 @@ def test_pennfudan_set_is_read_in_place(shared: Path, tmp_path: Path) -> None:
     assert not any(tmp_path.iterdir())  # nothing copied
     gt = load_ground_truth(folder)
     assert len(gt.frame_ids) == 129 and sum(len(b) for b, _ in gt.boxes.values()) == 302  # MANIFEST's counts
+
+
+def test_evaluate_sequence_resizes_frames_and_ground_truth_alike(tmp_path: Path) -> None:
+    """With a scale, the detector sees each frame resized and is judged against the boxes resized the same way: the
+    resized ground-truth box as the only detection is a perfect result; the full-size box is not."""
+    cv2.imwrite(str(tmp_path / "a.jpg"), np.zeros((280, 120, 3), np.uint8))
+    _voc(tmp_path / "a.xml", [(10, 20, 49, 259, 0)])
+    box = load_ground_truth(tmp_path).boxes[1][0]
+    seen = []
+
+    def detect(resized: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+        seen.append(resized.shape)
+        return np.hstack([boxes, [[1.0]]])
+
+    assert evaluate_sequence(tmp_path, "reasonable", lambda rgb: detect(rgb, scale_boxes(box, 0.5)), 0.5).lamr < 1e-9
+    assert seen == [(140, 60, 3)]
+    assert evaluate_sequence(tmp_path, "reasonable", lambda rgb: detect(rgb, box), 0.5).lamr > 0.99
+
+
+def test_small_pennfudan_set_is_resized_as_read(shared: Path, tmp_path: Path) -> None:
+    """pennfudan-small: the Penn-Fudan scenes in place, resized by 0.27 on reading (people about 50-90 px)."""
+    (entry, folder), = build_suite("pennfudan-small", tmp_path, shared)
+    assert folder == shared / "datasets" / "pennfudan_partial" and entry.setting == "reasonable"
+    assert entry.read_scale == 0.27 and SUITES["small-people"][0].read_scale == 1.0  # written sets: resized already
+    assert not any(tmp_path.iterdir())

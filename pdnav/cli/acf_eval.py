@@ -25,7 +25,8 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
             "detector (--acf-model, verifier options) on a whole evaluation set built from $PDNAV_SHARED and prints "
             "each sequence's LAMR in its setting: small-people = TUD-Stadtmitte and TUD-Campus scaled by 0.5 plus "
             "ETH-Bahnhof-first11, reasonable; tud = the full-size TUD sequences, near; pennfudan = the Penn-Fudan "
-            "scenes (neither training nor evaluation data: for choosing recipes), near."
+            "scenes (neither training nor evaluation data: for choosing recipes), near; pennfudan-small = the same "
+            "scenes resized by 0.27 (people 50-89 px), reasonable."
         ),
     )
     p.add_argument("--gt", default=None, help="MOT gt.txt, MOT sequence folder, INRIA annotation folder or VOC folder")
@@ -119,7 +120,8 @@ def _run_suite(args: argparse.Namespace) -> int:
 
     with tempfile.TemporaryDirectory(prefix="pdnav-suite-") as tmp:
         entries = build_suite(args.suite, Path(args.set_dir or tmp), shared_root())
-        rows = [(entry, evaluate_sequence(folder, entry.setting, detect)) for entry, folder in entries]
+        rows = [(entry, evaluate_sequence(folder, entry.setting, detect, entry.read_scale))
+                for entry, folder in entries]
     print(f"{'sequence':<22} {'setting':<11} {'LAMR':>7} {'R@0.1':>7} {'R@1':>7} {'gt':>6} {'frames':>6}")
     for entry, c in rows:
         print(f"{entry.name:<22} {c.setting:<11} {100 * c.lamr:6.2f}% {100 * c.recall_at[0.1]:6.2f}% "

@@ -131,14 +131,16 @@ class Cascade:
         self._offsets: dict[tuple[int, int], np.ndarray] = {}
 
     def offsets(self, h: int, w: int) -> np.ndarray:
-        """Feature offsets for a level of ``h x w`` cells (cached)."""
+        """Feature offsets for a level of ``h x w`` cells (cached; safe to call from several threads)."""
         key = (h, w)
-        if key not in self._offsets:
+        offs = self._offsets.get(key)
+        if offs is None:  # a local reference: another thread may clear the cache meanwhile
             if len(self._offsets) > 256:
                 self._offsets.clear()
             offs = feature_offsets(self.fids, h, w, (self.model_ht // self.shrink, self.model_wd // self.shrink))
-            self._offsets[key] = offs.astype(np.uint64 if self.depth2 else np.uint32)
-        return self._offsets[key]
+            offs = offs.astype(np.uint64 if self.depth2 else np.uint32)
+            self._offsets[key] = offs
+        return offs
 
     def scan(self, chns: np.ndarray) -> np.ndarray:
         """Scan one ``(C, H, W)`` float32 level -> ``(m, 5)`` float64 ``[c*stride, r*stride, wd, ht, score]``,

@@ -16,6 +16,7 @@ from pdnav_core.acf.model import AcfModel, load_model, load_toolbox_model
 from pdnav_core.acf.nms import bb_nms
 from pdnav_core.acf.options import DetectorOptions
 from pdnav_core.acf.pyramid import Pyramid, chns_pyramid_luv
+from pdnav_core.acf.scan import Scan, scan_windows, thread_pool
 from pdnav_core.errors import DataNotFoundError, InputError
 from pdnav_core.paths import MODELS_DIR
 
@@ -32,28 +33,32 @@ class AcfDetector:
     """An ACF (or LDCF) pedestrian detector: ``detect(rgb)`` returns boxes exactly as the toolbox's acfDetect.
 
     ``fast=True`` runs the numba kernels (bit-identical to the numpy reference, several times faster);
-    ``fast=False`` runs the numpy reference of the toolbox's "exact" build (for parity checks).
+    ``fast=False`` runs the numpy reference of the toolbox's "exact" build (for parity checks). ``threads > 1``
+    computes the pyramid and the cascades of one image on a pool of that many threads (same windows).
     """
 
-    def __init__(self, model: AcfModel, fast: bool = True) -> None:
+    def __init__(self, model: AcfModel, fast: bool = True, threads: int = 1) -> None:
         model.validate()
         self.model = model
         self.fast = fast
+        self._pool = thread_pool(threads)
         o = model.opts
         fids, thrs, hs, child = model.cascade_arrays()
         self._cascade = Cascade(fids, thrs, hs, child, model.tree_depth, o.cascade_shrink,
                                 o.model_ds_pad[0], o.model_ds_pad[1], o.stride, o.casc_thr)
 
-    def pyramid(self, image: np.ndarray) -> Pyramid:
-        """The channel pyramid of a validated image (chnsPyramid)."""
+    def luv(self, image: np.ndarray) -> np.ndarray:
+        """``(3, H, W)`` float32 LUV planes of a validated image (what the pyramid is computed from)."""
         rgb = as_rgb_image(image)
         if self.fast:
             from pdnav_core.acf import fast as kernels
 
-            luv = kernels.rgb_to_luv_planes(rgb, input_nrm(rgb.dtype))
-        else:
-            luv = rgb_planes_to_luv(to_planes(rgb), input_nrm(rgb.dtype))
-        return chns_pyramid_luv(luv, self.model.opts.pyramid, self.fast)
+            return kernels.rgb_to_luv_planes(rgb, input_nrm(rgb.dtype))
+        return rgb_planes_to_luv(to_planes(rgb), input_nrm(rgb.dtype))
+
+    def pyramid(self, image: np.ndarray) -> Pyramid:
+        """The channel pyramid of a validated image (chnsPyramid)."""
+        return chns_pyramid_luv(self.luv(image), self.model.opts.pyramid, self.fast)
 
     def scanned(self, level: np.ndarray) -> np.ndarray:
         """What the cascade scans of one pyramid level: the level itself, or for LDCF its filtered, halved
@@ -66,14 +71,13 @@ class AcfDetector:
             return kernels.ldcf_planes(level, self.model.filters)
         return ldcf_planes(level, self.model.filters)
 
+    def scans(self, scales: np.ndarray) -> list[Scan]:
+        """This model's cascade on every level of a pyramid of ``scales``."""
+        return [(self, i, None) for i in range(scales.size)]
+
     def detect_raw(self, image: np.ndarray) -> np.ndarray:
         """Pre-NMS windows as ``(m, 6)`` float64 ``[scale_index (1-based), x, y, w, h, score]``, in scan order."""
-        rgb = as_rgb_image(image)
-        if rgb.shape[0] == 0 or rgb.shape[1] == 0:
-            return np.zeros((0, 6))
-        pyr = self.pyramid(rgb)
-        out = [self.level_boxes(pyr, i) for i in range(pyr.n_scales)]
-        return np.concatenate(out) if out else np.zeros((0, 6))
+        return scan_windows(self, image, self.scans, self._pool)
 
     def level_boxes(self, pyr: Pyramid, i: int, pad: tuple[int, int] | None = None) -> np.ndarray:
         """The windows this model's cascade keeps on level ``i`` of ``pyr`` (see :func:`level_windows`); ``pad``
@@ -132,22 +136,22 @@ def load_model_any(spec: str | Path = "default") -> AcfModel:
                      f".mat (toolbox) file, or LARGE.npz+SMALL.npz (a pair)")
 
 
-def load_detector(spec: str | Path = "default", fast: bool = True):
+def load_detector(spec: str | Path = "default", fast: bool = True, threads: int = 1):
     """The detector of a model spec: ``"default"`` (the 100-px and 50-px pair, :mod:`pdnav_core.acf.pair`: people
     from 50 px), ``"large"`` (the 100-px model alone, finds people from 100 px), ``"upsampled"`` (the 100-px model with one
     upsampled octave, from 50 px at ~4x the time), ``"small"`` (the 50-px model alone, every scale),
     ``LARGE+SMALL`` (a pair of model files), or one ``.npz`` / ``.mat`` file. Returns an :class:`AcfDetector`
-    or an ``AcfPairDetector``; both have ``detect(rgb)``."""
+    or an ``AcfPairDetector``; both have ``detect(rgb)``, on ``threads`` threads per image."""
     from pdnav_core.acf.pair import AcfPairDetector
 
     text = str(spec)
     if text == "default":
-        return AcfPairDetector(load_model_any("large"), load_model_any("small"), fast=fast)
+        return AcfPairDetector(load_model_any("large"), load_model_any("small"), fast=fast, threads=threads)
     if text == "upsampled":
         from pdnav_core.eval.small_people import with_n_oct_up
 
-        return AcfDetector(with_n_oct_up(load_model_any("large"), 1), fast=fast)
+        return AcfDetector(with_n_oct_up(load_model_any("large"), 1), fast=fast, threads=threads)
     if "+" in text and not Path(text).exists():  # a pair, unless a file is named so (AcfCaltech+Detector.mat)
         large, small = text.split("+", 1)
-        return AcfPairDetector(load_model_any(large), load_model_any(small), fast=fast)
-    return AcfDetector(load_model_any(spec), fast=fast)
+        return AcfPairDetector(load_model_any(large), load_model_any(small), fast=fast, threads=threads)
+    return AcfDetector(load_model_any(spec), fast=fast, threads=threads)

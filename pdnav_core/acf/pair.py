@@ -13,12 +13,16 @@ are used as they are (no calibration between them).
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from pdnav_core.acf.detector import AcfDetector
-from pdnav_core.acf.image import as_rgb_image
 from pdnav_core.acf.model import AcfModel
 from pdnav_core.acf.nms import bb_nms
+from pdnav_core.acf.options import PyramidOptions
+from pdnav_core.acf.pyramid import pyramid_plan
+from pdnav_core.acf.scan import Scan, scan_windows, thread_pool
 from pdnav_core.errors import ModelFormatError
 
 
@@ -43,36 +47,48 @@ def check_pair(large: AcfModel, small: AcfModel) -> None:
 
 
 class AcfPairDetector:
-    """``detect(rgb)`` of a large and a small ACF model sharing the large model's channel pyramid.
+    """``detect(rgb)`` of a large and a small ACF model sharing the large model's channel pyramid (``threads > 1``:
+    one image's pyramid and cascades on a pool of that many threads, same windows).
 
     The small model scans the levels with scale > ``small_h / large_h``; its boxes span
     ``[small_h, large_h)`` pixels in height (and up to ``small_h / scale`` in an upsampled pyramid).
     """
 
-    def __init__(self, large: AcfModel, small: AcfModel, fast: bool = True) -> None:
+    def __init__(self, large: AcfModel, small: AcfModel, fast: bool = True, threads: int = 1) -> None:
         small.validate()
         check_pair(large, small)
         self.large = AcfDetector(large, fast=fast)
         self.small = AcfDetector(small, fast=fast)
         self.fast = fast
         self.min_scale = small.opts.model_ds[0] / large.opts.model_ds[0]
+        self._pool = thread_pool(threads)
 
     @property
     def model(self) -> AcfModel:
         """The large model (its options set the pyramid and the NMS)."""
         return self.large.model
 
+    def scans(self, scales: np.ndarray) -> list[Scan]:
+        """The large model on every level of a pyramid of ``scales``, then the small one on those above
+        ``min_scale`` (with the large model's pad, whose pyramid it scans)."""
+        pad = self.model.opts.pyramid.pad
+        return self.large.scans(scales) + [(self.small, i, pad) for i in range(scales.size) if scales[i] > self.min_scale]
+
+    def pyramid_options(self, h: int, w: int) -> PyramidOptions:
+        """The large model's pyramid options for an ``h x w`` image; where its pyramid stops above ``min_scale``
+        (an image under twice the large model's size), they reach down to the small model's size, so that the
+        small model gets every level above ``min_scale`` it fits in."""
+        opts = self.model.opts.pyramid
+        scales = pyramid_plan(h, w, opts).scales
+        if scales.size and scales[-1] <= self.min_scale:
+            return opts
+        return replace(opts, min_ds=self.small.model.opts.pyramid.min_ds)
+
     def detect_raw(self, image: np.ndarray) -> np.ndarray:
         """Pre-NMS windows of both models ``(m, 6)`` ``[scale_index, x, y, w, h, score]``: the large model's in
         scan order, then the small model's."""
-        rgb = as_rgb_image(image)
-        if rgb.shape[0] == 0 or rgb.shape[1] == 0:
-            return np.zeros((0, 6))
-        pyr = self.large.pyramid(rgb)
-        pad = self.model.opts.pyramid.pad
-        out = [self.large.level_boxes(pyr, i) for i in range(pyr.n_scales)]
-        out += [self.small.level_boxes(pyr, i, pad) for i in range(pyr.n_scales) if pyr.scales[i] > self.min_scale]
-        return np.concatenate(out) if out else np.zeros((0, 6))
+        h, w = np.shape(image)[:2]
+        return scan_windows(self.large, image, self.scans, self._pool, self.pyramid_options(h, w))
 
     def detect(self, image: np.ndarray) -> np.ndarray:
         """``(n, 5)`` ``[x, y, w, h, score]`` after one NMS over both models' windows, by decreasing score."""

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Iterator
 
 import numpy as np
 
@@ -118,41 +119,73 @@ def pyramid_plan(h: int, w: int, opts: PyramidOptions) -> PyramidPlan:
     return PyramidPlan(scales, scaleshw, tuple(int(i) for i in is_r), tuple(sizes), tuple(approx), tuple(per_chan))
 
 
-def chns_pyramid_luv(luv: np.ndarray, opts: PyramidOptions = PyramidOptions(), fast: bool = True) -> Pyramid:
-    """chnsPyramid on ``(3, H, W)`` float32 LUV planes (the image is converted to LUV once, before any resize)."""
+def _kernels(fast: bool):
+    """(resample, conv_tri, chns_compute) of the numba path or of the numpy reference."""
     if fast:
         from pdnav_core.acf import fast as kernels
 
-        resample, conv_tri, compute = kernels.resample_planes, kernels.conv_tri_planes, kernels.chns_compute_planes
-    else:
-        resample, conv_tri, compute = resample_planes, conv_tri_planes, chns_compute_planes
+        return kernels.resample_planes, kernels.conv_tri_planes, kernels.chns_compute_planes
+    return resample_planes, conv_tri_planes, chns_compute_planes
+
+
+def real_inputs(luv: np.ndarray, plan: PyramidPlan, opts: PyramidOptions, fast: bool = True) -> Iterator[np.ndarray]:
+    """The LUV image each computed scale of ``plan`` is computed from, in ``plan.real`` order: the image resized
+    to that scale, from the half-size image for the scales below it (as chnsPyramid). Lazily, so that a caller
+    can start on the full-size one before the others are resized."""
+    resample = _kernels(fast)[0]
     h, w = luv.shape[1:]
-    plan = pyramid_plan(h, w, opts)
-    n = plan.scales.size
-    if n == 0:
-        return Pyramid([], plan.scales, plan.scaleshw, np.zeros(0, bool))
-    data: list[np.ndarray | None] = [None] * n
     img = luv
     for i, (h1, w1) in zip(plan.real, plan.real_sizes):
         img1 = img if (h1, w1) == (h, w) else resample(img, h1, w1, 1.0)
         if plan.scales[i] == 0.5 and (opts.n_approx > 0 or opts.n_per_oct == 1):
             img = img1
-        data[i] = compute(img1, opts.chns)
-    for (i, src_i, h1, w1, ratios), per_chan in zip(plan.approx, plan.per_channel_ratios):
-        src = data[src_i]
+        yield img1
+
+
+def level_group(img: np.ndarray, k: int, plan: PyramidPlan, opts: PyramidOptions,
+                fast: bool = True) -> dict[int, np.ndarray]:
+    """The final (smoothed, padded) levels of the ``k``-th computed scale, from its input ``img``
+    (:func:`real_inputs`), and of every scale approximated from it, by level index. Groups are independent, so
+    they can be computed in any order or in parallel."""
+    resample, _, compute = _kernels(fast)
+    src_i = plan.real[k]
+    data = {src_i: compute(img, opts.chns)}
+    for (i, s, h1, w1, ratios), per_chan in zip(plan.approx, plan.per_channel_ratios):
+        if s != src_i:
+            continue
         if fast:  # one call for all channels, each with its type's ratio
-            data[i] = resample(src, h1, w1, per_chan)
+            data[i] = resample(data[src_i], h1, w1, per_chan)
         else:
-            data[i] = np.concatenate([resample(src[sl], h1, w1, ratios[t]) for t, sl in enumerate(TYPE_SLICES)])
+            data[i] = np.concatenate([resample(data[src_i][sl], h1, w1, ratios[t])
+                                      for t, sl in enumerate(TYPE_SLICES)])
+    return {i: finish_level(d, opts, fast) for i, d in data.items()}
+
+
+def finish_level(d: np.ndarray, opts: PyramidOptions, fast: bool = True) -> np.ndarray:
+    """A level's last step: convTri(``smooth``) then imPad (colour replicated, the other channels zero)."""
     pr, pc = opts.pad[0] // opts.chns.shrink, opts.pad[1] // opts.chns.shrink
     if fast:
-        levels = [kernels.smooth_pad_planes(d, opts.smooth, pr, pc, 3) for d in data]
-    else:
-        levels = []
-        for d in data:
-            d = conv_tri(d, opts.smooth)
-            levels.append(np.concatenate(
-                [im_pad_planes(d[TYPE_SLICES[0]], pr, pc, True), im_pad_planes(d[3:], pr, pc, False)], axis=0))
+        from pdnav_core.acf import fast as kernels
+
+        return kernels.smooth_pad_planes(d, opts.smooth, pr, pc, 3)
+    d = conv_tri_planes(d, opts.smooth)
+    return np.concatenate([im_pad_planes(d[TYPE_SLICES[0]], pr, pc, True), im_pad_planes(d[3:], pr, pc, False)],
+                          axis=0)
+
+
+def empty_pyramid(plan: PyramidPlan) -> Pyramid:
+    """A pyramid of ``plan``'s scales whose ``data`` is still to be filled (``None`` per level)."""
+    n = plan.scales.size
     real = np.zeros(n, bool)
     real[list(plan.real)] = True
-    return Pyramid(levels, plan.scales, plan.scaleshw, real)
+    return Pyramid([None] * n, plan.scales, plan.scaleshw, real)
+
+
+def chns_pyramid_luv(luv: np.ndarray, opts: PyramidOptions = PyramidOptions(), fast: bool = True) -> Pyramid:
+    """chnsPyramid on ``(3, H, W)`` float32 LUV planes (the image is converted to LUV once, before any resize)."""
+    plan = pyramid_plan(*luv.shape[1:], opts)
+    pyr = empty_pyramid(plan)
+    for k, img in enumerate(real_inputs(luv, plan, opts, fast)):
+        for i, level in level_group(img, k, plan, opts, fast).items():
+            pyr.data[i] = level
+    return pyr

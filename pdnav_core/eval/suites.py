@@ -5,7 +5,9 @@
 plus ETH-Bahnhof-first11 as it is, all in the ``reasonable`` setting (h >= 50). ``tud``: the two TUD sequences at
 full size in the ``near`` setting (h >= 100), the figures the 100-px model was judged by. ``pennfudan``: the
 Penn-Fudan scenes of ``datasets/pennfudan_partial`` (VOC boxes, people mostly 180-390 px), ``near``, read in place:
-neither a training nor an evaluation set, for choosing a recipe without looking at TUD.
+neither a training nor an evaluation set, for choosing a recipe without looking at TUD. ``pennfudan-small``: the
+same scenes resized by 0.27 as they are read (people 50-89 px, median 79 as in the half-size TUD), ``reasonable``:
+for choosing what finds small people, again without looking at TUD.
 
 :func:`build_suite` writes each entry as a MOTChallenge sequence (lossless PNG frames, ``gt/gt.txt``,
 ``seqinfo.ini``), so ``pdnav detect``, ``pdnav track`` and ``pdnav eval`` read it like any sequence.
@@ -40,6 +42,12 @@ class SuiteEntry:
     setting: str
     in_place: bool = False
 
+    @property
+    def read_scale(self) -> float:
+        """The factor frames and boxes are resized by as they are read (in-place entries; a written sequence
+        is resized already)."""
+        return self.scale if self.in_place else 1.0
+
 
 SUITES: dict[str, tuple[SuiteEntry, ...]] = {
     "small-people": (
@@ -52,6 +60,7 @@ SUITES: dict[str, tuple[SuiteEntry, ...]] = {
         SuiteEntry("TUD-Campus", "TUD-Campus", 1.0, "near"),
     ),
     "pennfudan": (SuiteEntry("Penn-Fudan", "datasets/pennfudan_partial", 1.0, "near", in_place=True),),
+    "pennfudan-small": (SuiteEntry("Penn-Fudan-0.27", "datasets/pennfudan_partial", 0.27, "reasonable", in_place=True),),
 }
 
 
@@ -121,15 +130,17 @@ def build_suite(name: str, out: Path, shared: Path) -> list[tuple[SuiteEntry, Pa
     return done
 
 
-def evaluate_sequence(folder: Path, setting: str, detect: Callable[[np.ndarray], np.ndarray]) -> Curve:
+def evaluate_sequence(folder: Path, setting: str, detect: Callable[[np.ndarray], np.ndarray],
+                      scale: float = 1.0) -> Curve:
     """Run ``detect(rgb) -> (n, 5) [x, y, w, h, score]`` on every frame of the sequence that has ground truth and
-    evaluate it."""
+    evaluate it; ``scale`` resizes every frame (:func:`scale_image`) and ground-truth box first."""
     gt = load_ground_truth(folder)
     annotated = set(gt.frame_ids)
     det = {}
     for frame, rgb in iter_frames(folder):
         if frame not in annotated:
             continue
-        boxes = np.asarray(detect(rgb), dtype=np.float64).reshape(-1, 5)
+        boxes = np.asarray(detect(scale_image(rgb, scale)), dtype=np.float64).reshape(-1, 5)
         det[frame] = (boxes[:, :4], boxes[:, 4])
-    return evaluate(frames_from_tables(gt.boxes, det, gt.frame_ids), setting)
+    truth = {f: (scale_boxes(b, scale), ign) for f, (b, ign) in gt.boxes.items()} if scale != 1.0 else gt.boxes
+    return evaluate(frames_from_tables(truth, det, gt.frame_ids), setting)
