@@ -2,7 +2,7 @@
 into the image, and only theirs) and compile the ACF detector's numba kernels into numba's cache, so that no
 container spends its first seconds on either. Numba recompiles by itself on a CPU of another kind. Then, as a
 check of the slimmed venv (deploy/slim_venv.py) and without writing byte code, the default verifier on both of
-its back-ends (TorchScript, ONNX Runtime int8) as the verifier service warms it up."""
+its back-ends (TorchScript, ONNX Runtime int8) and the foot-row refinement as the verifier service warms them up."""
 
 from __future__ import annotations
 
@@ -20,6 +20,7 @@ import services.verifier  # noqa: F401
 import services.viewer  # noqa: F401
 import pdnav_core.verifier.runtime  # noqa: F401  (torch)
 from pdnav_core.acf import load_detector
+from pdnav_core.tracking.foot_refine import foot_refiner_of
 from pdnav_core.verifier import load_verifier
 from services.proposal import WARMUP_IMAGE
 
@@ -32,6 +33,8 @@ def main() -> None:
     for backend in ("torch", "int8"):
         scored = load_verifier("default", backend=backend).verify(WARMUP_IMAGE, box)
         assert scored.shape[1:] == (5,) and np.isfinite(scored).all(), (backend, scored)
+    refined = foot_refiner_of("default").refine(WARMUP_IMAGE, box)
+    assert refined.shape == box.shape and np.isfinite(refined).all(), refined
 
 
 if __name__ == "__main__":
