@@ -17,6 +17,7 @@ from pdnav_core.verifier.dataset import BuildConfig
 from pdnav_core.verifier.scene_set import (
     SceneConfig, acf_boxes, build_scene_training_set, deformed, jittered_negatives,
 )
+from pdnav_core.verifier.verifier import load_verifier
 
 PEOPLE = np.array([[41.0, 21.0, 40.0, 100.0], [151.0, 31.0, 50.0, 110.0]])
 #: Scene detector output: on person 0 (IoU ~0.8: not a negative), half on person 0 (mislocated), far from both.
@@ -147,9 +148,12 @@ def test_train_verifier_command_on_scenes(tmp_path: Path, capsys: pytest.Capture
                  "--acf-model", "default", "--mine-trees", "4", "--min-score=-1e9", "--per-image", "3",
                  "--scene-acf-model", "large", "--scene-dir", str(scenes), "--neg-dir", str(neg),
                  "--cache", str(tmp_path / "cache"), "--out", str(tmp_path / "run"), "--save", str(save),
-                 "--no-fusion", "--no-progress"]) == 0
+                 "--crop-context", "1.5,1.8", "--no-fusion", "--no-progress"]) == 0
     log = json.loads((tmp_path / "v_train.log.json").read_text())
     assert log["positives"] == "scenes" and log["manifest"]["recipe"] == "scenes"
+    # The crop window is part of the training set and travels with the weights to inference.
+    assert log["manifest"]["config"]["free"]["context"] == [1.5, 1.8] and log["context"] == [1.5, 1.8]
+    assert load_verifier(save, mode="paper", backend="torch").context == (1.5, 1.8)
     kinds = log["trainset_counts"]["by_kind"]
     assert kinds["positive"] == 4 * 6 and kinds["jitter"] == 4 * 8 and kinds["person_free"] == 3 * 2 * 3
     assert save.is_file() and save.with_suffix(".int8.onnx").is_file()

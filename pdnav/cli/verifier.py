@@ -78,6 +78,9 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
                    help="scenes: randomly deformed copies of each positive (each also mirrored); None = the recipe's")
     p.add_argument("--min-height", type=float, default=None,
                    help="scenes: smallest boxed person (px) used as a positive; None = the recipe's")
+    p.add_argument("--crop-context", type=_context, default=None, metavar="H,W",
+                   help="the CNN's crop window as factors of the ACF box's height and width, about its centre "
+                        "(stored with the weights); None = the ACF models' padded window, 128/100 x 64/41")
     p.add_argument("--pos-dir", default=shared_default(*POS_DIR),
                    help="crops: positive crops (the default is under $PDNAV_SHARED)")
     p.add_argument("--neg-dir", default=shared_default(*NEG_DIR),
@@ -136,6 +139,17 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
     x.set_defaults(func=cmd_export)
 
 
+def _context(text: str) -> tuple[float, float]:
+    """``--crop-context H,W``: two positive factors."""
+    try:
+        h, w = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected H,W (two numbers), got {text!r}") from None
+    if not (h > 0 and w > 0):
+        raise argparse.ArgumentTypeError(f"crop context factors must be positive, got {text!r}")
+    return h, w
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     import numpy as np
     import torch
@@ -165,6 +179,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else cache / "runs" / f"{args.backbone}-{time.strftime('%Y%m%d-%H%M%S')}"
     out.mkdir(parents=True, exist_ok=True)
     meta: dict[str, Any] = {"trainset_key": data.manifest["key"], "trainset_counts": c, "positives": args.positives,
+                            "context": _trainset_context(data.manifest),
                             "mining_detector": det_desc, "command": " ".join(["pdnav"] + sys.argv[1:])}
     t0 = time.perf_counter()
     net, history = train_verifier(data, net_cfg, cfg, out, meta, progress=not args.no_progress)
@@ -200,7 +215,7 @@ def _training_set(args: argparse.Namespace, cache: Path) -> tuple[Any, Any]:
 
     neg_dir = Path(args.neg_dir)
     build = BuildConfig(seed=args.seed, num_negatives=args.num_negatives, per_image=args.per_image,
-                        min_score=args.min_score)
+                        min_score=args.min_score, **({"context": args.crop_context} if args.crop_context else {}))
     detector, det_sha, det_desc = early_acf_detector(args.acf_model, args.mine_trees)
     if args.positives == "crops":
         with tqdm(total=len(list_images(neg_dir)), desc="mining negatives", disable=args.no_progress,
@@ -230,13 +245,19 @@ def _fit_fusion(args: argparse.Namespace, net: Any, int8_file: Path, manifest: d
 
     full_acf = full_detector(args.acf_model)[0]
     images = [neg_dir / name for name in manifest.get("val_negative_images", [])]
-    verifier = Verifier(net, {}, runner=OnnxRunner(int8_file, threads=args.threads))
+    verifier = Verifier(net, {"context": _trainset_context(manifest)}, runner=OnnxRunner(int8_file, threads=args.threads))
     rule = fit_fusion_on_sequences(full_acf, verifier.logits, _fusion_sets(args), images,
                                    veto=args.fusion_form == "veto")
     log.info("fusion rule (fitted on %s, %d pos / %d neg, leave-one-out log-loss ACF %.4f / ACF+CNN %.4f): "
              "fused = acf + %.3f * %s", rule.source, rule.n_pos, rule.n_neg, *(rule.loo_logloss or (0, 0)),
              rule.cnn_weight, "min(logit, 0)" if rule.veto else "logit")
     return rule.to_dict()
+
+
+def _trainset_context(manifest: dict[str, Any]) -> list[float]:
+    """The crop context a cached training set was cut with (the scene recipe keeps it in its ``free`` part)."""
+    config = manifest["config"]
+    return list(config.get("free", config)["context"])
 
 
 def _fusion_sets(args: argparse.Namespace) -> list[Path]:

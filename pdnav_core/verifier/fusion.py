@@ -19,10 +19,8 @@ no evidence that the CNN helps on held-out proposals, the fused score is the ACF
 
 Two forms. *two-sided* (``acf + w * logit``) can lift a low-scoring pedestrian the CNN is sure of. *veto*
 (``acf + w * min(logit, 0)``) is the paper's verifier made soft: the CNN can only sink proposals it rejects, and
-the ACF ranking among the rest is kept. The shipped weights use the veto form: on TUD the CNN's logit separates
-well-placed from badly placed boxes on people worse than the ACF score does (``pdnav eval verifier --sequence
-SEQ``), and the two-sided rule lifted badly placed boxes there (figures in the README, "CNN verifier"; a choice
-made after seeing those test figures, stated as such).
+the ACF ranking among the rest is kept. ``pdnav train verifier --fusion-form`` picks one; the shipped weights'
+form was chosen by the leave-one-out log-loss on the fitting data (figures in the README, "CNN verifier").
 """
 
 from __future__ import annotations
