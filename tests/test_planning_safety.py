@@ -121,3 +121,31 @@ def test_bad_parameters_are_refused():
         SafetyParams(margin_m=-1).validate()
     with pytest.raises(ConfigError, match="max_speed"):
         SafetyLayer(_open(), 0.25, 0.0, 1.5)
+
+
+def _boxed_in(brake_decel: float) -> tuple[float, float]:
+    """A non-yielding walker heads at the robot, a person stands 0.17 m (clearance) ahead-right of it. Returns the
+    largest excess of the robot's speed towards the standing person over the braking envelope (a = 0.5 m/s^2,
+    standoff 0.1 m) and the smallest clearance to them."""
+    layer = _layer(brake_decel=brake_decel)
+    pose, walker, still = np.array([5.0, 5.0, 0.0]), np.array([9.0, 5.0, -1.3, 0.0]), np.array([5.6, 4.6])
+    excess, clear = -math.inf, math.inf
+    for k in range(40):
+        v, w, _ = layer.command(pose, 0.0, 0.0, [Person(*walker, id=1), Person(*still, id=2)], k * DT)
+        rel = still - pose[:2]
+        dist = float(np.hypot(*rel))
+        towards = v * (math.cos(pose[2] + w * DT) * rel[0] + math.sin(pose[2] + w * DT) * rel[1]) / dist
+        excess = max(excess, towards - math.sqrt(2 * 0.5 * max(dist - 0.55 - 0.1, 0.0)))
+        pose = pose + np.array([v * math.cos(pose[2]) * DT, v * math.sin(pose[2]) * DT, w * DT])
+        walker[:2] += walker[2:] * DT
+        clear = min(clear, float(np.hypot(*(pose[:2] - still))) - 0.55)
+    return excess, clear
+
+
+def test_braking_envelope_bounds_the_speed_towards_people():
+    """Evading a walker, the robot may not drive at a person nearby faster than it could brake before them:
+    with the envelope it keeps clear of the standing person, without it the evasion touches them."""
+    excess, clear = _boxed_in(0.5)
+    assert excess <= 1e-6 and clear > 0.05
+    excess_off, clear_off = _boxed_in(0.0)
+    assert excess_off > 0.3 and clear_off < 0.0

@@ -22,6 +22,11 @@ walk on at their tracked velocity, their track first brought forward by its age 
    ``|dv| + 0.3 |dw|`` from the follower's command (from the last evasive command while evading, so that it does
    not chatter between sides).
 
+Every command also keeps to a braking envelope (``brake_decel`` > 0; 0 turns it off): its speed towards each
+person within ``brake_range_m`` is at most ``sqrt(2 a (clearance - brake_standoff_m))``, the speed from which
+braking at ``a`` stops before them, so the robot never drives fast at anyone, whatever the roll-outs predict
+(tracks are noisy and late, and people swerve); standing is always inside it.
+
 Tracks that disappear (tracker drop-outs) are remembered for ``memory_s`` and coasted at their last velocity.
 """
 
@@ -57,6 +62,9 @@ class SafetyParams:
     evade_nearness: float = 0.05  #: slack [m] traded for a unit of distance from the follower's command
     memory_s: float = 2.0  #: a track that disappears is coasted this long [s]
     wall_horizon_s: float = 0.5  #: the follower's command may not drive the robot's centre into a wall this soon [s]
+    brake_decel: float = 0.5  #: braking envelope, speed towards a person <= sqrt(2 a (clearance - standoff)) [m/s^2]
+    brake_standoff_m: float = 0.1  #: clearance at which the envelope allows no approach at all [m]
+    brake_range_m: float = 2.0  #: people within this clearance bound the speed [m]
     dt: float = 0.1  #: roll-out step [s]
 
     def validate(self) -> None:
@@ -69,6 +77,8 @@ class SafetyParams:
             "turn_steps": self.turn_steps >= 2, "memory_s": self.memory_s >= 0, "dt": self.dt > 0,
             "wall_horizon_s": self.wall_horizon_s > 0,
             "evade_buffer_m": self.evade_buffer_m >= 0, "evade_nearness": self.evade_nearness >= 0,
+            "brake_decel": self.brake_decel >= 0, "brake_standoff_m": self.brake_standoff_m >= 0,
+            "brake_range_m": self.brake_range_m > 0,
         }
         for name, ok in checks.items():
             if not ok:
@@ -137,6 +147,24 @@ class SafetyLayer:
         clear = np.linalg.norm(robot[:, :, None, :] - future, axis=3) - p.body_m  # (C, K, n)
         return (clear.min(axis=2) - (p.margin_m + p.margin_growth * t)[None]).min(axis=1)
 
+    def _within_envelope(self, pose: np.ndarray, commands: np.ndarray, people: np.ndarray) -> np.ndarray:
+        """Per command, whether its speed towards each person nearby stays within the braking envelope
+        ``v . u <= sqrt(2 a max(clearance - standoff, 0))`` (u: unit vector robot -> person), so that braking at
+        ``brake_decel`` stops the robot before it reaches them; always true with the envelope off."""
+        p = self.params
+        if p.brake_decel <= 0 or not len(people):
+            return np.ones(len(commands), dtype=bool)
+        rel = people[:, :2] - pose[None, :2]
+        dist = np.linalg.norm(rel, axis=1)
+        near = dist - p.body_m < p.brake_range_m
+        if not near.any():
+            return np.ones(len(commands), dtype=bool)
+        u = rel[near] / np.maximum(dist[near, None], 1e-9)
+        limit = np.sqrt(2 * p.brake_decel * np.maximum(dist[near] - p.body_m - p.brake_standoff_m, 0.0))
+        heading = pose[2] + commands[:, 1] * p.dt
+        vel = commands[:, :1] * np.stack([np.cos(heading), np.sin(heading)], axis=1)  # (C, 2)
+        return (vel @ u.T <= limit[None] + 1e-9).all(axis=1)
+
     def _enters_map(self, pose: np.ndarray, commands: np.ndarray, horizon_s: float, moving: int | None,
                     inflated: bool = True) -> np.ndarray:
         """Per command, whether its roll-out leaves the map or enters the inflated static map (the truly
@@ -168,7 +196,8 @@ class SafetyLayer:
         crowd = self.people_now(people, now, age_s)
         if abs(v) > 1e-9:
             nominal = np.stack([self._shares * v, self._shares * w], axis=1)
-            clear = self._slack(pose, nominal, crowd, p.stop_horizon_s) >= 0
+            clear = (self._slack(pose, nominal, crowd, p.stop_horizon_s) >= 0) \
+                & self._within_envelope(pose, nominal, crowd)
             ok = np.flatnonzero(clear & ~self._enters_map(pose, nominal, p.wall_horizon_s, None, inflated=False))
             if len(ok):
                 k = int(ok[0])
@@ -179,7 +208,8 @@ class SafetyLayer:
         window = np.vstack([self._window, [[v, w]], stop])
         moving = max(int(round(p.evade_move_s / p.dt)), 1)
         slack = self._slack(pose, window, crowd, p.evade_horizon_s, moving)
-        slack[self._enters_map(pose, window, p.evade_horizon_s, moving)] = -np.inf
+        barred = self._enters_map(pose, window, p.evade_horizon_s, moving) | ~self._within_envelope(pose, window, crowd)
+        slack[barred] = -np.inf
         ref_v, ref_w = (self._last[0], self._last[1]) if self._last[2] == "evade" else (v, w)  # no chattering
         near = np.abs(window[:, 0] - ref_v) + 0.3 * np.abs(window[:, 1] - ref_w)
         k = int(np.argmax(np.minimum(slack, p.evade_buffer_m) - p.evade_nearness * near))
