@@ -54,6 +54,10 @@ target, as VOC training boxes mark it), in box heights: the median over TUD-Camp
 (``scripts/foot_refine_study.py``, ``results/foot_refine_study.json``); TUD-Stadtmitte did not inform it."""
 
 
+MOT_WORLD_GATE = 0.999
+"""The world preset's association gate (chi-square quantile): of the 96-run sweep with refined detections
+(``scripts/world_preset_sweep.py``, ``results/world_preset_sweep.json``) the setting whose grid neighbours score the
+best mean MOTA among those keeping IDF1 >= 75 and MOTP <= 0.35 m; every other swept parameter stayed as it was."""
 MOT_WORLD_REFINED_NOISE = FloorNoise(height_frac=0.02)
 """Foot-row noise of boxes whose bottoms the foot refinement moved (``pdnav_core.tracking.foot_refine``)."""
 
@@ -70,5 +74,6 @@ def mot_world_params(association: str = "nn", min_score: float | None = None,
         floor_noise=MOT_WORLD_FLOOR_NOISE,
         refined_floor_noise=MOT_WORLD_REFINED_NOISE,
         max_position_std=3.0,
+        gate_probability=MOT_WORLD_GATE,
         measurement=measurement,  # type: ignore[arg-type]
     )
