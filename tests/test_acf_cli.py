@@ -67,11 +67,16 @@ def test_bench_ends_with_json_line(folder, mat_path, capsys):
 
 
 def test_bench_compares_detectors_in_one_call(folder, capsys):
-    """--compare times more detectors on the same frames; each gets its ratio to --acf-model."""
+    """--compare (and --compare-threads) time more detectors on the same frames; each gets its ratio to
+    --acf-model."""
     assert main(["bench", "acf", str(folder), "--acf-model", "large", "--compare", "default",
-                 "--compare", "upsampled"]) == 0
-    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert result["model"] == "large" and [c["model"] for c in result["compare"]] == ["default", "upsampled"]
+                 "--compare", "upsampled", "--compare-threads", "2"]) == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    result = json.loads(out[-1])
+    assert result["model"] == "large"
+    assert [c["model"] for c in result["compare"]] == ["default", "upsampled", "large on 2 threads"]
+    boxes = [line.split("; ")[-2] for line in out if line.startswith("  large")]
+    assert len(boxes) == 2 and boxes[0] == boxes[1]  # the same boxes on 2 threads
     for c in result["compare"]:
         assert c["ratio"] == pytest.approx(c["ms_per_frame"] / result["ms_per_frame"], rel=1e-2)
 

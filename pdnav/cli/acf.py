@@ -36,7 +36,7 @@ def register(groups: dict) -> None:
     p.set_defaults(func=_detect_cmd)
 
     b = groups["bench"].add_parser(
-        "acf", help="ACF detect() ms per frame, single-threaded; ends with a JSON line",
+        "acf", help="ACF detect() ms per frame, single-threaded (or on N threads too); ends with a JSON line",
         description="Time the ACF detector single-threaded on every frame of INPUT after a few warm-up frames; "
                     "prints median, mean and min ms per frame and ends with one JSON line.")
     add_bench_input(b)
@@ -44,6 +44,9 @@ def register(groups: dict) -> None:
     b.add_argument("--compare", action="append", default=[], metavar="ACF_MODEL",
                    help="also time this detector (any --acf-model value; repeatable) in the same call, alternating "
                         "with --acf-model on every frame; ratios are against --acf-model")
+    b.add_argument("--compare-threads", type=int, default=0, metavar="N",
+                   help="also time --acf-model with N threads per image (its pyramid groups and cascades in "
+                        "parallel, as the proposal service's --acf-threads) in the same call; 0 = not")
     b.add_argument("--exact", action="store_true", help="benchmark the numpy reference path")
     b.add_argument("--limit", type=int, default=0, help="use only the first N frames (0 = all)")
     b.set_defaults(func=_bench_cmd)
@@ -101,14 +104,17 @@ def _bench_cmd(args: argparse.Namespace) -> int:
 
     _single_thread()
     frames = bench_frames(args.input, args.limit)
-    specs = [args.acf_model, *args.compare]
-    detectors = [load_detector(spec, fast=not args.exact) for spec in specs]
+    runs = [(args.acf_model, 1), *[(spec, 1) for spec in args.compare]]
+    if args.compare_threads:
+        runs.append((args.acf_model, args.compare_threads))
+    detectors = [load_detector(spec, fast=not args.exact, threads=n) for spec, n in runs]
+    specs = [spec if n == 1 else f"{spec} on {n} threads" for spec, n in runs]
     warm = min(BENCH_WARMUP, max(len(frames) - 1, 0))
     timings = time_detectors(detectors, frames, warm)
     h, w = frames[0].shape[:2]
     base = timings[0]
     print(f"ACF detect ({'exact numpy' if args.exact else 'fast numba'} path), {len(base.wall)} frames of {w}x{h} "
-          f"after {warm} warm-up, one thread, detectors alternating on every frame:")
+          f"after {warm} warm-up, one thread unless said, detectors alternating on every frame:")
     for spec, t in zip(specs, timings):
         print(f"  {spec}: median {t.ms:.2f} ms ({1000 / t.ms:.1f} FPS), mean {1000 * np.mean(t.wall):.2f} ms, "
               f"min {1000 * np.min(t.wall):.2f} ms; median CPU time {t.cpu_ms:.2f} ms; {t.boxes} boxes; "
