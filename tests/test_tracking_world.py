@@ -235,3 +235,22 @@ def test_track_nees_within_chi_square_bounds(measurement, cam_height, dist):
         nees.append(e @ np.linalg.solve(track.cov, e))
     lo, hi = chi2.ppf([0.005, 0.995], 2 * runs) / runs
     assert lo <= np.mean(nees) <= hi, (np.mean(nees), lo, hi)
+
+
+def test_mot_world_results_report_tentative_tracks_only_before_any_can_be_confirmed() -> None:
+    """As SORT (and ``pdnav track --image-plane``): in the first ``confirm_hits`` frames the tentative tracks are
+    reported, later only confirmed ones, so a one-frame false detection after the start is not."""
+    from pdnav_core.tracking.mot_world import track_world_sequence
+    from pdnav_core.tracking.presets import mot_world_params
+
+    cal = ceiling_camera((0.0, 0.0, 3.0), (0.0, 6.0, 0.0))
+    params = mot_world_params(min_score=0.0)
+    frames = []
+    for f in range(1, 11):
+        people = [(0.05 * f, 6.0)] + ([(2.0, 8.0)] * (f == 7))  # the second one is seen once only
+        boxes, _ = render_boxes(cal, cal.pose, np.array(people), np.full(len(people), 1.75))
+        frames.append((f, boxes))
+    res = track_world_sequence(frames, {"cam": cal}, "cam", params, 10.0, 0)
+    per_frame = np.bincount(res.rows[:, 0].astype(int), minlength=11)
+    assert per_frame[1:params.confirm_hits + 1].tolist() == [1] * params.confirm_hits  # tentative, reported
+    assert per_frame[7] == 1 and len(np.unique(res.rows[:, 1])) == 1  # the one-frame box never shows

@@ -37,7 +37,9 @@ def track_world_sequence(frames: Iterable[tuple[int, np.ndarray]], calibrations:
     floor: list[tuple[float, float]] = []
     for frame, boxes in frames:
         tracker.add_detections(camera, frame / fps, boxes, foot_refined=foot_refined)
-        people = [t for t in tracker.tracks_at(frame / fps, confirmed_only=True) if t.misses <= coast]
+        warmup = frame <= params.confirm_hits  # as SORT (and the image-plane results): no track can be confirmed yet
+        people = [t for t in tracker.tracks_at(frame / fps, confirmed_only=not warmup)
+                  if t.misses <= (coast if t.confirmed else 0)]
         rows += [(frame, t.id, *t.last_box[:4], 1.0) for t in people]
         floor += [(t.x, t.y) for t in people]
     return WorldResults(np.array(rows, dtype=np.float64).reshape(-1, 7), np.array(floor, dtype=np.float64).reshape(-1, 2),
