@@ -17,9 +17,9 @@ foot-row noise needs a larger ``max_position_std``, or tracks of people 20-30 m 
 born. The ``foot`` measurement is kept: that camera is at head height, where the head row carries no range.
 With the foot refinement (``pdnav track``'s default; ``refined_floor_noise``) the foot rows are better and the
 chosen noise is smaller (2% of the box height), chosen on TUD-Stadtmitte by ``scripts/foot_refine_study.py``
-(``results/foot_refine_study.json``): of its 64 runs the best MOTA (68.5, IDF1 73.3) came with ``accel_std`` 0.5;
-the default 1.0 kept here gives MOTA 67.4, IDF1 79.2, meeting the IDF1 and MOTP targets where 0.5 meets only MOTP.
-The bottom convention ``MOT_FOOT_CONVENTION`` was measured on TUD-Campus.
+(``results/foot_refine_study.json``), where ``accel_std`` 0.5 gave a better MOTA but missed the IDF1 target; the
+association gate then by ``scripts/world_preset_sweep.py`` (``MOT_WORLD_GATE``). The bottom convention
+``MOT_FOOT_CONVENTION`` was measured on TUD-Campus.
 """
 
 from __future__ import annotations
