@@ -68,7 +68,7 @@ def _run(args: argparse.Namespace) -> int:
     source_fps = open_source(args.input).fps or 10.0
     spec = PipelineSpec(
         input=args.input, out_dir=out, acf_model=args.acf_model, verifier_model=args.verifier_model,
-        proposal_workers=args.proposal_workers, pace=args.pace, max_frames=args.max_frames,
+        foot_model=args.foot_model, proposal_workers=args.proposal_workers, pace=args.pace, max_frames=args.max_frames,
         video=None if args.no_video else out / "annotated.mp4", video_fps=source_fps, start=args.start, goal=args.goal,
         calibration=Path(args.calibration), map_yaml=Path(args.map),
         viewer=args.viewer, viewer_port=args.viewer_port, foxglove=args.foxglove, foxglove_port=args.foxglove_port,
@@ -198,6 +198,9 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
     p.add_argument("--proposal-workers", type=int, default=1, help="K proposal workers")
     add_acf_model(p)
     add_verifier_model(p)
+    p.add_argument("--foot-model", default="default",
+                   help="the verifier's foot-row refinement of the kept boxes (pdnav serve verifier --foot-model): "
+                        "'default' (shipped), a .pt from pdnav train foot, or 'none'")
     p.add_argument("--calibration", default=str(DEMO_CALIBRATION), help="calibration file")
     p.add_argument("--map", default=str(DEMO_MAP), help="floor map YAML")
     p.add_argument("--start", type=comma_numbers, default=",".join(map(str, DEMO_START)), metavar="X,Y,THETA",
