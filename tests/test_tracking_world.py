@@ -254,3 +254,24 @@ def test_mot_world_results_report_tentative_tracks_only_before_any_can_be_confir
     per_frame = np.bincount(res.rows[:, 0].astype(int), minlength=11)
     assert per_frame[1:params.confirm_hits + 1].tolist() == [1] * params.confirm_hits  # tentative, reported
     assert per_frame[7] == 1 and len(np.unique(res.rows[:, 1])) == 1  # the one-frame box never shows
+
+
+def test_mot_world_results_coast_a_missed_person_only_inside_the_image() -> None:
+    """A person missed for 3 frames in view is reported at the predicted position; once they walked out of the
+    image they are not, however long the coast (the tracker counts no misses out of view, so it keeps them)."""
+    from pdnav_core.geometry import floor_to_image
+    from pdnav_core.tracking.mot_world import track_world_sequence
+    from pdnav_core.tracking.presets import mot_world_params
+
+    cal = ceiling_camera((0.0, 0.0, 3.0), (0.0, 6.0, 0.0))
+    frames, seen = [], []
+    for f in range(1, 41):
+        boxes, in_view = render_boxes(cal, cal.pose, np.array([[0.2 * f, 6.0]]), np.array([1.75]))
+        frames.append((f, boxes[:0] if f in (10, 11, 12) else boxes))  # missed for 3 frames in view; none out of it
+        seen.append(bool(in_view[0]))
+    assert seen[0] and not seen[-1], "the walker should leave the view"
+    res = track_world_sequence(frames, {"cam": cal}, "cam", mot_world_params(min_score=0.0), 10.0, 100)
+    reported = set(res.rows[:, 0].astype(int))
+    assert {10, 11, 12} <= reported
+    assert floor_to_image(cal.camera, cal.pose, res.floor)[1].all()
+    assert max(reported) <= max(f for f, s in zip(range(1, 41), seen) if s) + 2

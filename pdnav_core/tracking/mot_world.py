@@ -13,7 +13,9 @@ from typing import Iterable
 import numpy as np
 
 from pdnav_core.geometry.calibration import Calibration
+from pdnav_core.geometry.floor import floor_to_image
 from pdnav_core.tracking.params import WorldTrackerParams
+from pdnav_core.tracking.track import TrackEstimate
 from pdnav_core.tracking.world import WorldTracker
 
 
@@ -30,7 +32,8 @@ def track_world_sequence(frames: Iterable[tuple[int, np.ndarray]], calibrations:
                          params: WorldTrackerParams, fps: float, coast: int,
                          foot_refined: bool = False) -> WorldResults:
     """Track ``(frame, boxes (n, 5))`` pairs (1-based frames, stamps ``frame / fps``) seen by ``camera``; report the
-    confirmed tracks, including those missed for up to ``coast`` frames (their predicted position).
+    confirmed tracks, including those missed for up to ``coast`` frames (their predicted position) while it lies in
+    the image.
     ``foot_refined``: the boxes' bottoms were refined (``WorldTracker.add_detections``)."""
     tracker = WorldTracker(calibrations, params)
     rows: list[tuple] = []
@@ -38,9 +41,19 @@ def track_world_sequence(frames: Iterable[tuple[int, np.ndarray]], calibrations:
     for frame, boxes in frames:
         tracker.add_detections(camera, frame / fps, boxes, foot_refined=foot_refined)
         warmup = frame <= params.confirm_hits  # as SORT (and the image-plane results): no track can be confirmed yet
-        people = [t for t in tracker.tracks_at(frame / fps, confirmed_only=not warmup)
-                  if t.misses <= (coast if t.confirmed else 0)]
+        people = _in_view([t for t in tracker.tracks_at(frame / fps, confirmed_only=not warmup)
+                           if t.misses <= (coast if t.confirmed else 0)], calibrations[camera])
         rows += [(frame, t.id, *t.last_box[:4], 1.0) for t in people]
         floor += [(t.x, t.y) for t in people]
     return WorldResults(np.array(rows, dtype=np.float64).reshape(-1, 7), np.array(floor, dtype=np.float64).reshape(-1, 2),
                         tracker.rejections)
+
+
+def _in_view(people: list[TrackEstimate], cal: Calibration) -> list[TrackEstimate]:
+    """``people`` less the missed ones predicted outside the (static) camera's image: they left it, and a MOT
+    result holds the people in the image (the tracker keeps them, and counts no misses for them out of view)."""
+    missed = [t.misses > 0 for t in people]
+    if not any(missed):
+        return people
+    inside = floor_to_image(cal.camera, cal.pose, np.array([[t.x, t.y] for t in people]))[1]
+    return [t for t, m, i in zip(people, missed, inside) if i or not m]
