@@ -50,10 +50,9 @@ def track_world_sequence(frames: Iterable[tuple[int, np.ndarray]], calibrations:
 
 
 def _in_view(people: list[TrackEstimate], cal: Calibration) -> list[TrackEstimate]:
-    """``people`` less the missed ones predicted outside the (static) camera's image: they left it, and a MOT
+    """``people`` less those whose floor position lies outside the (static) camera's image: they left it, and a MOT
     result holds the people in the image (the tracker keeps them, and counts no misses for them out of view)."""
-    missed = [t.misses > 0 for t in people]
-    if not any(missed):
+    if not people:
         return people
     inside = floor_to_image(cal.camera, cal.pose, np.array([[t.x, t.y] for t in people]))[1]
-    return [t for t, m, i in zip(people, missed, inside) if i or not m]
+    return [t for t, i in zip(people, inside) if i]
