@@ -35,16 +35,27 @@ def exported(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, VerifierNe
     return path, net
 
 
-def test_int8_logits_track_the_float_network(exported: tuple[Path, VerifierNet]) -> None:
+#: Least correlation of int8 and float logits here, per weight bit width. This 3-block net with a random head
+#: answers in a narrow range, so it is harder than a trained one: the shipped weights' logits on their validation
+#: crops correlate 0.998 (8-bit) and 0.995 (7-bit) with torch's.
+MIN_CORRELATION = {8: 0.98, 7: 0.93}
+
+
+@pytest.mark.parametrize("bits", [7, 8])
+def test_int8_logits_track_the_float_network(exported: tuple[Path, VerifierNet], tmp_path: Path, bits: int) -> None:
     path, net = exported
+    if bits != 7:  # the fixture's export has the default 7-bit weights
+        path = tmp_path / "v.pt"
+        save_checkpoint(path, net, {})
+        export_int8(net, _crops(200, 0), int8_path(path), weight_bits=bits)
     runner = OnnxRunner(int8_path(path))
-    assert runner.digest == weights_digest(net)
+    assert runner.digest == weights_digest(net) and runner.weight_bits == bits
     x = _crops(64, 1).transpose(0, 3, 1, 2).astype(np.float32)
     with torch.inference_mode():
         ref = net(torch.from_numpy(x)).numpy()
     out = runner(x)
     assert out.shape == (64,)
-    assert np.corrcoef(out, ref)[0, 1] > 0.98
+    assert np.corrcoef(out, ref)[0, 1] > MIN_CORRELATION[bits]
     assert runner(x[:1]).shape == (1,)  # any batch size
 
 
@@ -96,12 +107,19 @@ def test_missing_corrupt_and_bad_backend(tmp_path: Path, monkeypatch: pytest.Mon
         export_int8(VerifierNet(NetConfig(num_blocks=2)), np.zeros((3, 32, 32, 3), np.uint8), tmp_path / "x.onnx")
 
 
-def test_auto_backend_takes_torch_where_int8_is_not_fast(exported: tuple[Path, VerifierNet],
-                                                          monkeypatch: pytest.MonkeyPatch) -> None:
-    path, _net = exported
+def test_auto_backend_takes_torch_where_8_bit_weights_are_not_fast(exported: tuple[Path, VerifierNet],
+                                                                    tmp_path: Path,
+                                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    path, net = exported
     monkeypatch.setattr("pdnav_core.verifier.verifier.int8_is_fast", lambda: False)  # x86 without VNNI
-    assert load_verifier(path, mode="paper").backend == "torch"
-    assert load_verifier(path, mode="paper", backend="int8").backend == "int8"  # asked for: still given
+    assert load_verifier(path, mode="paper").backend == "int8"  # 7-bit weights: exact fast kernels everywhere
+    eight = tmp_path / "v8.pt"
+    save_checkpoint(eight, net, {})
+    export_int8(net, _crops(200, 0), int8_path(eight), weight_bits=8)
+    assert load_verifier(eight, mode="paper").backend == "torch"
+    assert load_verifier(eight, mode="paper", backend="int8").backend == "int8"  # asked for: still given
+    with pytest.raises(ModelFormatError, match="weight_bits"):
+        export_int8(net, _crops(10, 0), tmp_path / "x.onnx", weight_bits=6)
 
 
 @pytest.mark.parametrize(("flags", "fast"), [("fpu sse2 avx2 fma", False), ("avx2 avx512f avx512_vnni", True),

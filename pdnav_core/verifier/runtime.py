@@ -4,7 +4,10 @@ Why: the int8 kernels of ONNX Runtime keep the verifier within its per-frame bud
 TorchScript graph and the float32 kernels do not (``pdnav bench verifier --backend int8|torch`` times both; the
 figures are in ``results/verifier.json`` and the README). Quantisation is static (activation ranges calibrated
 once on training crops, per-channel weights), so the file is self-contained and needs no data at run time.
-Operator format (QLinearConv etc.) rather than QDQ: the same logits, and faster.
+Operator format (QLinearConv etc.) rather than QDQ: the same logits, and faster. Weights are quantised to 7 bits
+(``reduce_range``): on x86 without VNNI, MLAS's fast u8s8 kernels add pairs of u8 x s8 products in 16 bits,
+which 8-bit weights can saturate and 7-bit weights cannot, so the fast kernels are exact there as well (exports
+made before this record no bit width and count as 8-bit: :func:`int8_is_fast` decides for those).
 
 The ``.int8.onnx`` file lives next to its ``.pt`` weights and records a digest of the weights it was made from;
 a file whose digest does not match its weights is stale and is not used.
@@ -26,6 +29,7 @@ from pdnav_core.verifier.network import INPUT_SIZE, VerifierNet
 
 INT8_SUFFIX = ".int8.onnx"
 DIGEST_KEY = "pdnav_weights_sha256"
+BITS_KEY = "pdnav_weight_bits"
 CALIBRATION_BATCH = 50
 
 
@@ -40,9 +44,9 @@ def weights_digest(net: VerifierNet) -> str:
 
 
 def int8_is_fast(cpuinfo: Path = Path("/proc/cpuinfo")) -> bool:
-    """Whether ONNX Runtime's int8 kernels beat the float graph here: on x86 only with VNNI dot products
-    (``avx512_vnni`` or ``avx_vnni``). Without VNNI, MLAS's fast u8s8 path saturates 16-bit sums, and the exact
-    mode that :class:`OnnxRunner` turns on is not faster than TorchScript (``pdnav bench verifier --backend``
+    """Whether ONNX Runtime's int8 kernels beat the float graph here for an export with 8-bit weights: on x86 only
+    with VNNI dot products (``avx512_vnni`` or ``avx_vnni``). Without VNNI, MLAS's fast u8s8 path saturates 16-bit
+    sums of 8-bit weights, and the exact mode that :class:`OnnxRunner` turns on is not faster than TorchScript (``pdnav bench verifier --backend``
     compares them). Other architectures (Arm dot-product kernels) count as fast."""
     if platform.machine().lower() not in ("x86_64", "amd64", "i386", "i686"):
         return True
@@ -58,13 +62,16 @@ def int8_path(weights: Path) -> Path:
     return weights.with_name(weights.stem + INT8_SUFFIX)
 
 
-def export_int8(net: VerifierNet, calibration: np.ndarray, out: Path) -> Path:
+def export_int8(net: VerifierNet, calibration: np.ndarray, out: Path, weight_bits: int = 7) -> Path:
     """Export ``net`` to ONNX, quantise it to int8 calibrated on ``calibration`` crops ((n, 64, 64, 3) uint8), and
-    write it to ``out`` with the weights' digest. Deterministic for the same weights and crops."""
+    write it to ``out`` with the weights' digest and bit width (7: weights in [-64, 63], see the module's
+    docstring; 8: the full int8 range). Deterministic for the same weights and crops."""
     import onnx
     from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
     from onnxruntime.quantization.shape_inference import quant_pre_process
 
+    if weight_bits not in (7, 8):
+        raise ModelFormatError(f"int8 export weight_bits must be 7 or 8, got {weight_bits}")
     crops = np.asarray(calibration)
     if crops.ndim != 4 or crops.shape[1:] != (INPUT_SIZE, INPUT_SIZE, 3) or len(crops) == 0:
         raise ModelFormatError(f"calibration crops must be (n, {INPUT_SIZE}, {INPUT_SIZE}, 3), got {crops.shape}")
@@ -88,10 +95,12 @@ def export_int8(net: VerifierNet, calibration: np.ndarray, out: Path) -> Path:
                               opset_version=17, dynamo=False)
         quant_pre_process(str(fp32), str(pre))
         quantize_static(str(pre), str(q8), Reader(), quant_format=QuantFormat.QOperator, per_channel=True,
-                        activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8)
+                        activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
+                        reduce_range=weight_bits == 7)
         model = onnx.load(str(q8))
-    entry = model.metadata_props.add()
-    entry.key, entry.value = DIGEST_KEY, weights_digest(net)
+    for key, value in ((DIGEST_KEY, weights_digest(net)), (BITS_KEY, str(weight_bits))):
+        entry = model.metadata_props.add()
+        entry.key, entry.value = key, value
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp_out = out.with_name(out.name + ".tmp")
     onnx.save(model, str(tmp_out))
@@ -114,15 +123,18 @@ class OnnxRunner:
         opts.intra_op_num_threads = max(int(threads), 1)
         opts.inter_op_num_threads = 1
         opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
-        # Without VNNI (AVX2-only x86 CPUs), MLAS's fast u8s8 kernels saturate 16-bit sums and the logits drift
-        # from the network's; this makes them exact at a small cost there, and changes nothing on VNNI CPUs.
+        # Without VNNI (AVX2-only x86 CPUs), MLAS's fast u8s8 kernels saturate 16-bit sums of 8-bit weights and the
+        # logits drift from the network's; this makes them exact (older 8-bit exports) at a cost there, and changes
+        # nothing on VNNI CPUs or for 7-bit weights (the same logits either way, measured).
         opts.add_session_config_entry("session.x64quantprecision", "1")
         try:
             self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
         except Exception as exc:  # onnxruntime raises its own exception types for bad files
             raise ModelFormatError(f"cannot load int8 verifier model {path}: {exc}") from exc
         self.path = path
-        self.digest = self.session.get_modelmeta().custom_metadata_map.get(DIGEST_KEY, "")
+        props = self.session.get_modelmeta().custom_metadata_map
+        self.digest = props.get(DIGEST_KEY, "")
+        self.weight_bits = int(props.get(BITS_KEY, "8"))
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         return self.session.run(None, {"x": np.ascontiguousarray(x, dtype=np.float32)})[0].reshape(-1)

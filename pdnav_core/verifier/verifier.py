@@ -18,8 +18,9 @@ the cap bounds the network's activation memory whatever the number of proposals)
   convolutions), channels-last, executed without the profiling executor (see :meth:`Verifier.logits`); faster
   than eager PyTorch (``pdnav bench verifier --no-compile`` times that).
 
-``load_verifier(backend="auto")`` takes ``int8`` when a matching export sits next to the weights and the CPU
-runs int8 fast (:func:`pdnav_core.verifier.runtime.int8_is_fast`), else ``torch``.
+``load_verifier(backend="auto")`` takes ``int8`` when a matching export sits next to the weights and runs fast
+here (7-bit weights, the exports made now; an older 8-bit one only where
+:func:`pdnav_core.verifier.runtime.int8_is_fast`), else ``torch``.
 """
 
 from __future__ import annotations
@@ -176,9 +177,6 @@ def load_verifier(spec: str | Path = "default", mode: str | None = None, thresho
     net, meta = load_checkpoint(weights)
     runner = None
     onnx_file = int8_path(weights)
-    if backend == "auto" and onnx_file.is_file() and not int8_is_fast():
-        log.info("this CPU has no VNNI: the int8 export would not be faster, using the torch backend")
-        backend = "torch"
     if backend == "int8" or (backend == "auto" and onnx_file.is_file()):
         if not onnx_file.is_file():
             raise DataNotFoundError(f"no int8 export {onnx_file} next to {weights}: make it with `pdnav export verifier`")
@@ -188,5 +186,9 @@ def load_verifier(spec: str | Path = "default", mode: str | None = None, thresho
             if backend == "int8":
                 raise ModelFormatError(msg)
             log.warning("%s; using the torch backend", msg)
+            runner = None
+        elif backend == "auto" and runner.weight_bits == 8 and not int8_is_fast():
+            log.info("this CPU has no VNNI and %s has 8-bit weights: it would not be faster, using the torch "
+                     "backend (`pdnav export verifier` remakes it with 7-bit weights)", onnx_file)
             runner = None
     return Verifier(net, meta, mode=mode, threshold=threshold, compile=compile, runner=runner)
