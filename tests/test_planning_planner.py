@@ -69,6 +69,32 @@ def test_passing_cost_is_on_the_right() -> None:
     assert right > left > 0.0
 
 
+def test_passing_cost_on_the_left_when_asked() -> None:
+    walker = Person(5.0, 5.0, 0.0, 1.0)  # walking +y: the left is -x
+    social = np.zeros((200, 200))
+    add_person_cost(social, (0.0, 0.0), 0.05, walker, SocialParams(), passing_left=True)
+    right, left = (float(social[round(5.525 / 0.05 - 0.5), round(x / 0.05 - 0.5)]) for x in (6.025, 3.975))
+    assert left > right > 0.0
+    assert left == pytest.approx(_cost_at(SocialParams(), walker, [(6.025, 5.525)])[0], rel=1e-6)  # mirror image
+
+
+def test_same_way_walker_is_overtaken_on_the_right_only_into_oncoming_traffic(room: OccupancyGrid) -> None:
+    """A slower walker ahead, walking the robot's way (+x) on the centre line: alone, the robot overtakes on
+    their left (+y); with someone coming the other way, on their right (-y), its own lane."""
+    ahead = Person(4.0, 3.0, 0.5, 0.0, id=1)
+    on_right = PlannerParams(social=SocialParams(overtake_on_right=True))
+
+    def y_at_walker(people: list[Person], params: PlannerParams) -> float:
+        result = HumanAwarePlanner(room, params).plan((1.0, 3.0, 0.0), (9.0, 3.0), people)
+        assert result.ok
+        return float(np.interp(5.5, result.waypoints[:, 0], result.waypoints[:, 1]))
+
+    assert y_at_walker([ahead], on_right) > 3.3
+    oncoming = Person(9.8, 5.6, -0.2, 0.0, id=2)  # in the far corner, not in the way
+    assert y_at_walker([ahead, oncoming], on_right) < 2.7
+    assert y_at_walker([ahead, oncoming], PlannerParams()) > 3.3  # the default overtakes on their left
+
+
 def test_passing_cost_tapers_to_nothing_at_its_reach() -> None:
     """To the right of a walker the passing cost falls with the taper and is gone at ``passing_reach``."""
     params = SocialParams(amplitude=0.0, horizon_s=0.0, passing_reach=3.0)

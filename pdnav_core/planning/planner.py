@@ -153,14 +153,17 @@ class HumanAwarePlanner:
         return self._to_go
 
     def cost_layers(
-        self, people: list[Person], start_xy: tuple[float, float] | None = None
+        self, people: list[Person], start_xy: tuple[float, float] | None = None,
+        goal_xy: tuple[float, float] | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """The per-cell extra cost and lethal mask for these (valid) people, in buffers reused by the next call.
 
         The smooth social costs are evaluated every ``social_downsample`` cells and interpolated bilinearly;
         lethal cores are exact. A person whose lethal core would contain the start keeps only their soft costs,
         so a robot that is already close can still move away; so does a walking person beyond the robot's reach
-        within ``lethal_horizon_s`` (a person crossing a door 4 m ahead does not close it for the whole plan)."""
+        within ``lethal_horizon_s`` (a person crossing a door 4 m ahead does not close it for the whole plan).
+        With ``goal_xy`` too, while anyone walks against the robot's way (start -> goal), those walking its way get
+        the passing cost on their left (``SocialParams.overtake_on_right``)."""
         res, origin = self.grid.resolution, self.grid.origin
         cost, lethal, coarse, fine = self._layers
         np.copyto(lethal, self.static_lethal)
@@ -171,8 +174,12 @@ class HumanAwarePlanner:
         core = sp.body_radius + self.params.robot_radius
         reach = sp.robot_speed * sp.lethal_horizon_s + core if sp.lethal_horizon_s > 0 else math.inf
         coarse.fill(0.0)
-        for person in people:
-            add_person_cost(coarse, origin, res * self.params.social_downsample, person, sp, start_xy)
+        way = np.subtract(goal_xy, start_xy) if sp.overtake_on_right and start_xy and goal_xy else np.zeros(2)
+        along = [(q.vx * way[0] + q.vy * way[1]) / max(float(np.hypot(*way)), 1e-9) for q in people]
+        oncoming = any(a < -sp.standing_speed for a in along)  # overtaking on the right only into traffic
+        for person, a in zip(people, along):
+            same_way = oncoming and a > sp.standing_speed
+            add_person_cost(coarse, origin, res * self.params.social_downsample, person, sp, start_xy, same_way)
             if start_xy is not None:
                 d = math.hypot(person.x - start_xy[0], person.y - start_xy[1])
                 if d <= core or (d > reach and person.speed >= sp.standing_speed):
@@ -203,7 +210,7 @@ class HumanAwarePlanner:
         s_cell = _check_point(self.grid, self.grid.obstacle, "start", sx, sy)
         g_cell = _check_point(self.grid, self.static_lethal, "goal", gx, gy)
         valid, rejected = split_valid_people(people)
-        cost, lethal = self.cost_layers(valid, (sx, sy))
+        cost, lethal = self.cost_layers(valid, (sx, sy), (gx, gy))
         costmap_ms = (time.perf_counter() - t0) * 1e3
         empty = np.zeros((0, 2))
 

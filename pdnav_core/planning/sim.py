@@ -236,7 +236,8 @@ def _social_snapshot(result: SimResult) -> tuple[float, np.ndarray] | None:
     t, plan = plans[-1]
     i = int(np.argmin(np.abs(result.times - t)))
     planner = HumanAwarePlanner(result.scenario.grid, result.planner_params)
-    cost, _ = planner.cost_layers(list(plan.people), (float(result.robot[i, 0]), float(result.robot[i, 1])))
+    cost, _ = planner.cost_layers(list(plan.people), (float(result.robot[i, 0]), float(result.robot[i, 1])),
+                                  result.scenario.goal)
     return t, cost - planner.static_cost
 
 

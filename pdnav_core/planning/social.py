@@ -78,6 +78,11 @@ class SocialParams:
     passing_amplitude: float = 12.0  #: peak extra cost of the half Gaussian on the person's right
     passing_sigma: float = 2.0  #: lateral sigma of the passing cost, to the person's right [m]
     passing_reach: float = 3.0  #: the passing cost tapers, ``1 - (w / reach)^2``, to 0 this far to the right [m]
+    overtake_on_right: bool = False
+    """While someone walks against the robot's way (start -> goal), people walking its way get the passing cost on
+    their LEFT: the robot stays behind or to their right, in its own lane, instead of overtaking through the
+    oncoming people's (with nobody oncoming it overtakes on the left as before). Off by default: see README
+    *Human-aware planning* for its crowd figures (more left passes, more corridor contacts)."""
     body_radius: float = 0.3  #: person's body radius; the lethal core adds the robot radius [m]
     standing_speed: float = 0.1  #: below this speed a person counts as standing (no heading) [m/s]
     max_speed: float = 2.5  #: speeds above this are clipped (tracker glitches) [m/s]
@@ -128,14 +133,15 @@ def _stamp_person(
     res: float,
     person: tuple[float, float, float, float],
     sigmas: tuple[float, float, float, float],
-    amps: tuple[float, float, float, float],
+    amps: tuple[float, float, float, float, float],
     timing: tuple[float, float, float, float, float, float, float],
     box: tuple[float, float, float, float],
 ) -> None:
     """Max-combine one person's personal-space and passing cost into ``social`` (rows y, cols x).
 
     ``person`` = (px, py, cos_h, sin_h), ``sigmas`` = (front, rear, side, passing), ``amps`` = (personal, passing,
-    cutoff, passing reach), ``timing`` = (segment length, horizon, min weight, time window, robot x, robot y,
+    cutoff, passing reach, passing side: 1 the person's right, -1 their left),
+    ``timing`` = (segment length, horizon, min weight, time window, robot x, robot y,
     1/robot speed or 0),
     ``box`` = (u_lo, u_hi, w_lo, w_hi) the person-frame rectangle outside which the cost is below the cutoff.
     The Gaussian slides along the predicted segment ``[0, length]``; with ``1/robot speed > 0`` only the part the
@@ -144,7 +150,7 @@ def _stamp_person(
     ox, oy = origin
     px, py, cos_h, sin_h = person
     s_front, s_rear, s_side, s_pass = sigmas
-    amp, pass_amp, cutoff, reach = amps
+    amp, pass_amp, cutoff, reach, side = amps
     length, horizon, min_weight, time_window, rx, ry, inv_robot_speed = timing
     u_lo, u_hi, w_lo, w_hi = box
     inv_f, inv_r = 0.5 / (s_front * s_front), 0.5 / (s_rear * s_rear)
@@ -181,7 +187,7 @@ def _stamp_person(
             du2, w2 = du * du, w * w
             e_u = du2 * (inv_f if du > 0.0 else inv_r)
             e_personal = e_u + w2 * inv_s
-            e_pass = e_u + w2 * inv_p if -reach < w < 0.0 and pass_amp > 0.0 else np.inf
+            e_pass = e_u + w2 * inv_p if -reach < w * side < 0.0 and pass_amp > 0.0 else np.inf
             if e_personal > e_cut and e_pass > e_cut:
                 continue
             c = amp * math.exp(-e_personal)
@@ -200,11 +206,13 @@ def add_person_cost(
     person: Person,
     params: SocialParams,
     robot_xy: tuple[float, float] | None = None,
+    passing_left: bool = False,
 ) -> None:
     """Write ``person``'s human-aware cost into ``social`` (float64, rows y, cols x), keeping the max per cell.
 
     With ``robot_xy`` (and ``params.robot_speed > 0``) the prediction is time-aware: a cell is charged for where
-    the person will be when the robot, driving straight at ``robot_speed``, could get there."""
+    the person will be when the robot, driving straight at ``robot_speed``, could get there. ``passing_left``
+    puts the passing cost on the person's left instead of their right."""
     speed = min(person.speed, params.max_speed)
     if speed < params.standing_speed:
         cos_h, sin_h, length = 1.0, 0.0, 0.0
@@ -220,7 +228,8 @@ def add_person_cost(
     if peak <= params.cutoff:
         return
     k = math.sqrt(2.0 * math.log(peak / params.cutoff))  # Gaussian radius (in sigmas) where cost = cutoff
-    right = max(k * s_side, min(k * params.passing_sigma, params.passing_reach) if pass_amp > 0 else 0.0)
+    passing = min(k * params.passing_sigma, params.passing_reach) if pass_amp > 0 else 0.0
+    right, left = max(k * s_side, 0.0 if passing_left else passing), max(k * s_side, passing if passing_left else 0.0)
     rx, ry = robot_xy if robot_xy is not None else (0.0, 0.0)
     inv_speed = 1.0 / params.robot_speed if robot_xy is not None and params.robot_speed > 0 else 0.0
     _stamp_person(
@@ -229,9 +238,9 @@ def add_person_cost(
         float(resolution),
         (float(person.x), float(person.y), cos_h, sin_h),
         (s_front, s_rear, s_side, params.passing_sigma),
-        (params.amplitude, pass_amp, params.cutoff, params.passing_reach),
+        (params.amplitude, pass_amp, params.cutoff, params.passing_reach, -1.0 if passing_left else 1.0),
         (length, params.horizon_s, params.horizon_min_weight, params.time_window_s, float(rx), float(ry), inv_speed),
-        (-k * s_rear, length + k * s_front, -right, k * s_side),
+        (-k * s_rear, length + k * s_front, -right, left),
     )
 
 
