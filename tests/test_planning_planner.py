@@ -82,7 +82,7 @@ def test_same_way_walker_is_overtaken_on_the_right_only_into_oncoming_traffic(ro
     """A slower walker ahead, walking the robot's way (+x) on the centre line: alone, the robot overtakes on
     their left (+y); with someone coming the other way, on their right (-y), its own lane."""
     ahead = Person(4.0, 3.0, 0.5, 0.0, id=1)
-    on_right = PlannerParams(social=SocialParams(overtake_on_right=True))
+    on_right = PlannerParams()
 
     def y_at_walker(people: list[Person], params: PlannerParams) -> float:
         result = HumanAwarePlanner(room, params).plan((1.0, 3.0, 0.0), (9.0, 3.0), people)
@@ -92,7 +92,7 @@ def test_same_way_walker_is_overtaken_on_the_right_only_into_oncoming_traffic(ro
     assert y_at_walker([ahead], on_right) > 3.3
     oncoming = Person(9.8, 5.6, -0.2, 0.0, id=2)  # in the far corner, not in the way
     assert y_at_walker([ahead, oncoming], on_right) < 2.7
-    assert y_at_walker([ahead, oncoming], PlannerParams()) > 3.3  # the default overtakes on their left
+    assert y_at_walker([ahead, oncoming], PlannerParams(social=SocialParams(overtake_on_right=False))) > 3.3
 
 
 def test_passing_cost_tapers_to_nothing_at_its_reach() -> None:

@@ -78,11 +78,11 @@ class SocialParams:
     passing_amplitude: float = 12.0  #: peak extra cost of the half Gaussian on the person's right
     passing_sigma: float = 2.0  #: lateral sigma of the passing cost, to the person's right [m]
     passing_reach: float = 3.0  #: the passing cost tapers, ``1 - (w / reach)^2``, to 0 this far to the right [m]
-    overtake_on_right: bool = False
+    overtake_on_right: bool = True
     """While someone walks against the robot's way (start -> goal), people walking its way get the passing cost on
     their LEFT: the robot stays behind or to their right, in its own lane, instead of overtaking through the
-    oncoming people's (with nobody oncoming it overtakes on the left as before). Off by default: see README
-    *Human-aware planning* for its crowd figures (more left passes, more corridor contacts)."""
+    oncoming people's (with nobody oncoming it overtakes on the left as before; chosen on `pdnav bench social`
+    seeds 1-8, see README *Human-aware planning*)."""
     body_radius: float = 0.3  #: person's body radius; the lethal core adds the robot radius [m]
     standing_speed: float = 0.1  #: below this speed a person counts as standing (no heading) [m/s]
     max_speed: float = 2.5  #: speeds above this are clipped (tracker glitches) [m/s]
