@@ -36,6 +36,9 @@ class PipelineSpec:
     start: tuple[float, float, float] = DEMO_START
     goal: tuple[float, float] = DEMO_GOAL
     acf_model: str = "default"
+    acf_threads: int | None = None
+    """Threads of each proposal worker's per-frame detection (``pdnav serve proposal --acf-threads``); None = the
+    service's default."""
     verifier_model: str = "default"
     foot_model: str = "default"
     """The verifier's foot-row refinement (``pdnav serve verifier --foot-model``; 'none': off)."""
@@ -71,7 +74,8 @@ def _services(spec: PipelineSpec) -> list[tuple[str, str, list[str]]]:
     """(service, instance name, arguments) of every service but ingest."""
     out = []
     for i in range(spec.proposal_workers):
-        out.append(("proposal", f"proposal{i}", ["--acf-model", spec.acf_model, "--workers",
+        threads = [] if spec.acf_threads is None else ["--acf-threads", str(spec.acf_threads)]
+        out.append(("proposal", f"proposal{i}", ["--acf-model", spec.acf_model, *threads, "--workers",
                                                  str(spec.proposal_workers), "--worker-index", str(i)]))
     for i in range(spec.verifier_workers):
         out.append(("verifier", f"verifier{i}", ["--verifier-model", spec.verifier_model, "--foot-model",

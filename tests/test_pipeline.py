@@ -131,3 +131,25 @@ def test_pdnav_run_writes_video_and_timing(tmp_path: Path, shared: Path) -> None
     ok, first = video.read()
     assert ok and first.shape == (480, 640, 3)
     assert "latency capture -> tracks" in proc.stdout
+
+
+def test_proposal_workers_get_the_acf_threads_asked_for(tmp_path: Path) -> None:
+    """PipelineSpec.acf_threads reaches every proposal worker's command line (and parses there); None leaves the
+    service's own default."""
+    import argparse
+
+    from pdnav.cli.config_args import add_config_args, config_from_args
+    from pdnav.pipeline import PipelineSpec, _services
+    from services.proposal import ProposalConfig
+
+    parser = argparse.ArgumentParser()
+    add_config_args(parser, ProposalConfig)
+
+    def proposal_args(**kw: object) -> list[list[str]]:
+        return [args for service, _, args in _services(PipelineSpec("in", tmp_path, proposal_workers=2, **kw))
+                if service == "proposal"]
+
+    assert all("--acf-threads" not in args for args in proposal_args())
+    for args in proposal_args(acf_threads=1):
+        assert args[args.index("--acf-threads") + 1] == "1"
+        assert config_from_args(ProposalConfig, parser.parse_args(args)).acf_threads == 1

@@ -102,7 +102,8 @@ def _bench(args: argparse.Namespace) -> int:
             spec = PipelineSpec(
                 input=source, out_dir=Path(tmp), calibration=DEMO_DIR / "tud_stadtmitte_calibration.yaml",
                 map_yaml=DEMO_DIR / "tud_stadtmitte_map.yaml", start=(2.0, 1.0, 0.0), goal=(18.0, 12.0),
-                acf_model=args.acf_model, verifier_model=args.verifier_model, proposal_workers=k,
+                acf_model=args.acf_model, acf_threads=args.acf_threads, verifier_model=args.verifier_model,
+                proposal_workers=k,
                 foot_model="none" if observer == "nofoot" else "default",
                 pace="max", loop=True, max_in_flight=args.max_in_flight or k + 1,
                 duration=args.duration, warmup=args.warmup, site=f"bench{k}" + ("" if observer == "none" else observer),
@@ -243,6 +244,9 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
     b.add_argument("--max-in-flight", type=int, default=0, metavar="N",
                    help="frames in flight: ingest publishes frame s once tracks of s-N arrived; 0 = K+1")
     add_acf_model(b)
+    b.add_argument("--acf-threads", type=int, default=None, metavar="N",
+                   help="threads of each proposal worker's per-frame detection (pdnav serve proposal --acf-threads); "
+                        "None = the service's default")
     add_verifier_model(b)
     add_results_option(b)
     b.set_defaults(func=_bench)
