@@ -210,7 +210,8 @@ def _training_set(args: argparse.Namespace, cache: Path) -> tuple[Any, Any]:
     """The cached (or newly built) training set of ``--positives`` and a description of its mining detector(s)."""
     from tqdm import tqdm
 
-    from pdnav_core.verifier.dataset import BuildConfig, build_training_set, early_acf_detector, list_images
+    from pdnav_core.io.frames import images_under
+    from pdnav_core.verifier.dataset import BuildConfig, build_training_set, early_acf_detector
     from pdnav_core.verifier.scene_set import SceneConfig, build_scene_training_set, full_detector
 
     neg_dir = Path(args.neg_dir)
@@ -218,7 +219,7 @@ def _training_set(args: argparse.Namespace, cache: Path) -> tuple[Any, Any]:
                         min_score=args.min_score, **({"context": args.crop_context} if args.crop_context else {}))
     detector, det_sha, det_desc = early_acf_detector(args.acf_model, args.mine_trees)
     if args.positives == "crops":
-        with tqdm(total=len(list_images(neg_dir)), desc="mining negatives", disable=args.no_progress,
+        with tqdm(total=len(images_under(neg_dir)), desc="mining negatives", disable=args.no_progress,
                   leave=False) as bar:
             data = build_training_set(Path(args.pos_dir), neg_dir, detector, det_sha, build, cache, det_desc,
                                       progress=bar.update)
@@ -227,7 +228,7 @@ def _training_set(args: argparse.Namespace, cache: Path) -> tuple[Any, Any]:
     cfg = SceneConfig(free=build, **{k: v for k, v in given.items() if v is not None})
     scene_det, scene_sha, scene_desc = full_detector(args.scene_acf_model)
     scene_dir = Path(args.scene_dir)
-    total = len(list_images(neg_dir)) + len(list_images(scene_dir)) // 2
+    total = len(images_under(neg_dir)) + len(images_under(scene_dir)) // 2
     with tqdm(total=total, desc="scenes and negatives", disable=args.no_progress, leave=False) as bar:
         data = build_scene_training_set(scene_dir, neg_dir, detector, scene_det, (det_sha, scene_sha), cfg, cache,
                                         (det_desc, scene_desc), progress=bar.update)

@@ -21,7 +21,7 @@ import numpy as np
 from pdnav_core.acf import windows as W
 from pdnav_core.errors import DataNotFoundError, InputError
 from pdnav_core.geometry.boxes import box_iou
-from pdnav_core.io.frames import read_image
+from pdnav_core.io.frames import images_under, read_image
 
 #: IoU range (with the best-overlapping boxed person) of a detection kept as a hard negative.
 NEG_IOU_MIN = 0.1
@@ -49,7 +49,7 @@ def annotated_scenes(folder: Path) -> list[tuple[Path, Path]]:
     """``(image, xml)`` pairs of ``folder``: only images that have an annotation file, sorted by name."""
     if not folder.is_dir():
         raise DataNotFoundError(f"scene folder not found: {folder}")
-    pairs = [(img, img.with_suffix(".xml")) for img in W.list_images(folder) if img.with_suffix(".xml").is_file()]
+    pairs = [(img, img.with_suffix(".xml")) for img in images_under(folder) if img.with_suffix(".xml").is_file()]
     if not pairs:
         raise DataNotFoundError(f"no annotated images (image + VOC .xml) in {folder}")
     return pairs

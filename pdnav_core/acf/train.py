@@ -50,7 +50,7 @@ from pdnav_core.acf import windows as W
 from pdnav_core.acf.boost import Clf, TreeParams, train_boosted
 from pdnav_core.acf.options import ChnsOptions, DetectorOptions, PyramidOptions
 from pdnav_core.errors import ConfigError, DataNotFoundError
-from pdnav_core.io.frames import read_image
+from pdnav_core.io.frames import images_under, read_image
 
 #: Channel shrinks training supports: both give the 192 x 128 training windows of windows.py.
 TRAIN_SHRINKS = (2, 4)
@@ -301,7 +301,7 @@ def train_acf(cfg: TrainConfig, log: TrainLog | None = None):
     pos_dir = _resolve(cfg.pos_dir, "datasets", "inria", "train_pos_96x160")
     neg_dir = _resolve(cfg.neg_dir, "datasets", "negatives")
     rng = np.random.Generator(np.random.PCG64(cfg.seed))
-    neg_files = W.list_images(neg_dir)
+    neg_files = images_under(neg_dir)
     if cfg.n_neg_images is not None:
         neg_files = neg_files[: cfg.n_neg_images]
     neg_files = negative_sources(neg_files, cfg)

@@ -45,8 +45,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pdnav_core.errors import DataNotFoundError, InputError
-from pdnav_core.io.frames import IMAGE_EXTS, read_image
+from pdnav_core.errors import InputError
+from pdnav_core.io.frames import images_under, read_image
 
 #: Object size inside the window (rows, cols) = toolbox ``modelDs``.
 MODEL_DS = (100.0, 41.0)
@@ -157,22 +157,12 @@ def negative_grid_boxes(h: int, w: int, n: int = 25, model_ds: tuple[float, floa
     return np.column_stack([xy, np.full(len(xy), mw), np.full(len(xy), mh)])
 
 
-def list_images(folder: Path) -> list[Path]:
-    """Image files of ``folder`` (recursively), sorted by path."""
-    if not folder.is_dir():
-        raise DataNotFoundError(f"image folder not found: {folder}")
-    files = sorted(p for p in folder.rglob("*") if p.is_file() and p.suffix.lower() in IMAGE_EXTS)  # sub-folders too
-    if not files:
-        raise DataNotFoundError(f"no images in {folder}")
-    return files
-
-
 def inria_part_windows(folder: Path, limit: int | None = None, dy: float = INRIA_CROP_DY,
                        frac: float = 0.7, out_hw: tuple[int, int] = MODEL_DS_BIG) -> np.ndarray:
     """Part-of-person negatives: per crop, a squarified box ``frac`` of the person's height at the top
     (head and torso) and one at the bottom (legs). With frac 0.7 each has IoU 0.49 with the person box,
     so a detection there is a false positive under the IoU >= 0.5 rule. N x out_hw x 3 uint8."""
-    files = list_images(folder)
+    files = images_under(folder)
     if limit is not None:
         files = files[:limit]
     person = inria_crop_box(dy=dy)
@@ -193,7 +183,7 @@ def inria_big_windows(folder: Path, limit: int | None = None, dy: float = INRIA_
                       scale: float = 1.45, out_hw: tuple[int, int] = MODEL_DS_BIG) -> np.ndarray:
     """Too-big negatives: per crop, the window of a squarified box ``scale`` x the person about its centre
     (IoU ``1 / scale**2`` = 0.48 at 1.45: a false positive under the IoU >= 0.5 rule). N x out_hw x 3 uint8."""
-    files = list_images(folder)
+    files = images_under(folder)
     if limit is not None:
         files = files[:limit]
     person = inria_crop_box(dy=dy)
@@ -223,7 +213,7 @@ def inria_positive_windows(folder: Path, limit: int | None = None, dy: float = I
     default one zero shift) jitters every crop's box, giving k windows per crop, crop-major. A smaller
     ``out_hw`` (e.g. 96 x 64 for the 50-px model) resamples the same window region to it in one imResample.
     """
-    files = list_images(folder)
+    files = images_under(folder)
     if limit is not None:
         files = files[:limit]
     shifts = np.zeros((1, 2)) if shifts is None else np.asarray(shifts, dtype=np.float64).reshape(-1, 2)

@@ -44,6 +44,17 @@ def list_images(folder: str | Path) -> list[Path]:
                   key=lambda p: p.name)
 
 
+def images_under(folder: str | Path) -> list[Path]:
+    """The image files of a dataset folder and its sub-folders, sorted by path; DataNotFoundError if none."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise DataNotFoundError(f"image folder not found: {folder}")
+    files = sorted(p for p in folder.rglob("*") if p.is_file() and p.suffix.lower() in IMAGE_EXTS)
+    if not files:
+        raise DataNotFoundError(f"no images in {folder}")
+    return files
+
+
 def frame_files(folder: str | Path) -> list[Path]:
     """Image files of a folder or of a MOTChallenge sequence (``img1/``), in frame order; InputError if none."""
     folder = Path(folder)

@@ -20,7 +20,8 @@ import numpy as np
 
 from pdnav_core.errors import DataNotFoundError, InputError
 from pdnav_core.geometry.boxes import box_iou
-from pdnav_core.verifier.dataset import Detector, list_images, read_rgb
+from pdnav_core.io.frames import images_under
+from pdnav_core.verifier.dataset import Detector, read_rgb
 from pdnav_core.verifier.fusion import FusionRule, fit_fusion
 
 MATCH_IOU = 0.5
@@ -29,7 +30,7 @@ MATCH_IOU = 0.5
 def sequence_frames(seq: Path) -> list[Path]:
     """A MOT sequence's frames (``img1/``) or a folder's images, in name order (frame k = k-th, 1-based)."""
     folder = seq / "img1" if (seq / "img1").is_dir() else seq
-    return list_images(folder)
+    return images_under(folder)
 
 
 def is_scene_folder(path: Path) -> bool:

@@ -28,13 +28,13 @@ import cv2
 import numpy as np
 
 from pdnav_core.errors import DataNotFoundError, InputError, ModelFormatError
+from pdnav_core.io.frames import images_under
 from pdnav_core.verifier.crops import DEFAULT_CONTEXT, crop_proposals, crop_windows
 
 log = logging.getLogger(__name__)
 
 TRAINSET_FORMAT = "pdnav-verifier-trainset"
 TRAINSET_VERSION = 2  # 2: crops resampled by the halving pyramid (crops.py)
-IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp")
 #: The person window inside an INRIA 96x160 crop: x0, y0, w, h (16-px margin around 64x128).
 INRIA_WINDOW = (16, 16, 64, 128)
 
@@ -69,16 +69,6 @@ class TrainingSet:
     def split(self, val: bool) -> tuple[np.ndarray, np.ndarray]:
         m = self.is_val if val else ~self.is_val
         return self.crops[m], self.labels[m]
-
-
-def list_images(folder: Path) -> list[Path]:
-    """Image files directly in ``folder`` or its subfolders, sorted by path."""
-    if not folder.is_dir():
-        raise DataNotFoundError(f"image folder not found: {folder}")
-    files = sorted(p for p in folder.rglob("*") if p.suffix.lower() in IMAGE_EXTS and p.is_file())
-    if not files:
-        raise DataNotFoundError(f"no images in {folder}")
-    return files
 
 
 def read_rgb(path: Path) -> np.ndarray:
@@ -171,8 +161,8 @@ def cache_key(pos_dir: Path, neg_dir: Path, cfg: BuildConfig, detector_sha: str)
     """Cache key (16 hex) and the description it hashes."""
     desc = {
         "format": TRAINSET_FORMAT, "version": TRAINSET_VERSION, "config": asdict(cfg),
-        "positives": {"source": str(pos_dir), "listing": listing_digest(list_images(pos_dir), pos_dir)},
-        "negatives": {"source": str(neg_dir), "listing": listing_digest(list_images(neg_dir), neg_dir)},
+        "positives": {"source": str(pos_dir), "listing": listing_digest(images_under(pos_dir), pos_dir)},
+        "negatives": {"source": str(neg_dir), "listing": listing_digest(images_under(neg_dir), neg_dir)},
         "detector_sha256": detector_sha,
     }
     return hashlib.sha256(json.dumps(desc, sort_keys=True).encode()).hexdigest()[:16], desc
@@ -204,8 +194,8 @@ def build_training_set(
     if detector is None:
         raise InputError("verifier training set not cached and no ACF detector given to mine negatives")
     rng = np.random.default_rng(cfg.seed)
-    pos_files = list_images(pos_dir)
-    neg_files = list_images(neg_dir)
+    pos_files = images_under(pos_dir)
+    neg_files = images_under(neg_dir)
     pos, pos_groups = positive_crops(pos_files, cfg, rng)
     neg, neg_scores, neg_groups, found = mine_negatives(detector, neg_files, cfg, rng, progress)
     crops = np.concatenate([pos, neg])

@@ -32,10 +32,10 @@ import numpy as np
 from pdnav_core.acf.scenes import NEG_IOU_MAX, NEG_IOU_MIN, annotated_scenes, mislocated_boxes, read_voc_boxes
 from pdnav_core.acf.windows import squarify
 from pdnav_core.errors import InputError
-from pdnav_core.geometry.boxes import box_iou
+from pdnav_core.io.frames import images_under
 from pdnav_core.verifier.crops import crop_proposals
 from pdnav_core.verifier.dataset import (
-    TRAINSET_FORMAT, BuildConfig, Detector, TrainingSet, group_split, list_images, listing_digest, load_cached,
+    TRAINSET_FORMAT, BuildConfig, Detector, TrainingSet, group_split, listing_digest, load_cached,
     mine_negatives, read_rgb, save_cached,
 )
 
@@ -137,8 +137,8 @@ def scene_cache_key(scene_dir: Path, neg_dir: Path, cfg: SceneConfig, detector_s
     """Cache key (16 hex) and the description it hashes."""
     desc = {
         "format": TRAINSET_FORMAT, "recipe": "scenes", "version": SCENESET_VERSION, "config": asdict(cfg),
-        "scenes": {"source": str(scene_dir), "listing": listing_digest(list_images(scene_dir), scene_dir)},
-        "negatives": {"source": str(neg_dir), "listing": listing_digest(list_images(neg_dir), neg_dir)},
+        "scenes": {"source": str(scene_dir), "listing": listing_digest(images_under(scene_dir), scene_dir)},
+        "negatives": {"source": str(neg_dir), "listing": listing_digest(images_under(neg_dir), neg_dir)},
         "detector_sha256": {"person_free": detector_shas[0], "scenes": detector_shas[1]},
     }
     return hashlib.sha256(json.dumps(desc, sort_keys=True).encode()).hexdigest()[:16], desc
@@ -160,7 +160,7 @@ def build_scene_training_set(
         raise InputError("verifier scene training set not cached and no ACF detectors given to mine negatives")
     rng = np.random.default_rng(cfg.free.seed)
     scenes = annotated_scenes(scene_dir)
-    neg_files = list_images(neg_dir)
+    neg_files = images_under(neg_dir)
     parts, groups = scene_samples(scenes, scene_detector, cfg, rng, progress)
     free, free_scores, free_groups, found = mine_negatives(free_detector, neg_files, cfg.free, rng, progress)
     kinds = ["positive", "proposal", "jitter"]
