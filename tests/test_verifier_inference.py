@@ -200,7 +200,11 @@ def test_pdnav_detect_uses_the_verifier(shared: Path, tmp_path: Path) -> None:
     frames.mkdir()
     shutil.copy(shared / "datasets" / "mot15" / "TUD-Stadtmitte" / "img1" / "000001.jpg", frames / "000001.jpg")
     weights = tmp_path / "v.pt"
-    save_checkpoint(weights, VerifierNet(NetConfig(num_blocks=2)).eval(), {"fusion": RULE})
+    net = VerifierNet(NetConfig(num_blocks=2)).eval()
+    with torch.no_grad():  # a CNN that accepts every crop, so paper mode keeps exactly the ACF scores >= 40
+        net.head[-1].weight.zero_()
+        net.head[-1].bias.fill_(10.0)
+    save_checkpoint(weights, net, {"fusion": RULE})
     out = {}
     for name, extra in {"acf": ["--no-verifier"], "paper": ["--verifier-mode", "paper"], "fused": ["--verifier-mode", "fused"],
                         "fused_thr": ["--verifier-mode", "fused", "--threshold", "1e9"]}.items():
@@ -211,7 +215,7 @@ def test_pdnav_detect_uses_the_verifier(shared: Path, tmp_path: Path) -> None:
     assert len(acf) > 0
     assert len(out["fused"]) == len(acf)  # rescored, none dropped without a threshold
     assert len(out["fused_thr"]) == 0
-    assert len(out["paper"]) <= int((acf[:, 6] >= 40).sum())
+    assert 0 < len(out["paper"]) == int((acf[:, 6] >= 40).sum())
     assert np.all(out["paper"][:, 6] >= 40)
 
 
