@@ -307,7 +307,7 @@ def test_record_live_pipeline_then_replay_into_tracker_and_planner_gives_the_sam
         launcher.procs["recorder"] = recorder  # so wait_alive watches it and close() stops it
         launcher.wait_alive(["tracker", "planner", "recorder"], timeout=90)
         live = TrackLog(launcher.session, launcher.keys)
-        detector = GtDetector(launcher.session, launcher.keys, sequence)
+        detector = GtDetector(launcher.session, launcher.keys, sequence, cameras=("cam0",))
         # 150 frames at 15 fps: 10 s of pipeline
         launcher.start("ingest", [str(sequence), "--camera", "cam0", "--calibration", str(CALIBRATION),
                                   "--pace", "realtime", "--fps", "15", "--max-frames", "150"])

@@ -46,7 +46,10 @@ PLAN_BGR = (53, 57, 229)  # the page's plan colour #e53935
 class GtDetector:
     """Stand-in for the proposal + verifier stages: publishes each frame's ground-truth boxes as Detections."""
 
-    def __init__(self, session: Any, keys: Keys, sequence: Path) -> None:
+    def __init__(self, session: Any, keys: Keys, sequence: Path, cameras: tuple[str, ...] = ()) -> None:
+        """``cameras``: publishers declared now, before any frame: a put right after a publisher's declaration
+        reached the tracker but not a wildcard subscriber (the recorder) once, so streams that a test counts
+        exactly declare theirs ahead."""
         import zenoh
 
         self.gt = read_detections(sequence / "gt" / "gt.txt")
@@ -54,7 +57,7 @@ class GtDetector:
         self.keys = keys
         self.session = session
         self.published = 0
-        self.pubs: dict[str, Any] = {}
+        self.pubs: dict[str, Any] = {cam: session.declare_publisher(keys.cam(cam, "detections")) for cam in cameras}
         self.sub = session.declare_subscriber(keys.cam("*", "frame"), zenoh.handlers.FifoChannel(256))
         self.thread = threading.Thread(target=self._loop, daemon=True)
         self.thread.start()
