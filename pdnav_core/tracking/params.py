@@ -87,7 +87,8 @@ class WorldTrackerParams(TrackerParams):
     refined_floor_noise: FloorNoise = field(default_factory=lambda: FloorNoise(height_frac=0.02))
     """The same for boxes whose bottoms the foot-row refinement moved onto the feet (``Detections.foot_refined``,
     ``pdnav_core.tracking.foot_refine``): a foot row of 2% of the box height instead of 4%, as chosen on
-    TUD-Stadtmitte (``presets.MOT_WORLD_REFINED_NOISE``)."""
+    TUD-Stadtmitte by ``scripts/foot_refine_study.py`` (``results/foot_refine_study.json``); the MOT world preset
+    keeps it."""
     measurement: Literal["foot", "foot_height"] = "foot"
     """``foot``: the box's foot point back-projected (``pdnav_core.geometry.floor``). ``foot_height``: the foot
     point fused with the box's height and a person-height prior, with per-box truncation and occlusion cues

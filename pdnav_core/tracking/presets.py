@@ -58,21 +58,18 @@ MOT_WORLD_GATE = 0.999
 """The world preset's association gate (chi-square quantile): of the 96-run sweep with refined detections
 (``scripts/world_preset_sweep.py``, ``results/world_preset_sweep.json``) the setting whose grid neighbours score the
 best mean MOTA among those keeping IDF1 >= 75 and MOTP <= 0.35 m; every other swept parameter stayed as it was."""
-MOT_WORLD_REFINED_NOISE = FloorNoise(height_frac=0.02)
-"""Foot-row noise of boxes whose bottoms the foot refinement moved (``pdnav_core.tracking.foot_refine``)."""
 
 
 def mot_world_params(association: str = "nn", min_score: float | None = None,
                      measurement: str = "foot") -> WorldTrackerParams:
     """World-frame parameters for 25 fps pedestrian sequences (offline: no reorder window); the MOT confirmation
-    and deletion rules of the WorldTrackerParams defaults, a wider foot-row noise and position limit, and a smaller
-    one for boxes whose bottoms the foot refinement moved (``pdnav track`` by default)."""
+    and deletion rules of the WorldTrackerParams defaults (its ``refined_floor_noise`` too), a wider foot-row noise
+    and position limit."""
     return WorldTrackerParams(
         association=association,  # type: ignore[arg-type]
         min_score=MOT_MIN_SCORE if min_score is None else min_score,
         reorder_window_s=0.0,
         floor_noise=MOT_WORLD_FLOOR_NOISE,
-        refined_floor_noise=MOT_WORLD_REFINED_NOISE,
         max_position_std=3.0,
         gate_probability=MOT_WORLD_GATE,
         measurement=measurement,  # type: ignore[arg-type]

@@ -178,8 +178,8 @@ class WorldTracker:
         ``robot_pose`` is the robot's world pose ``(x, y, yaw)`` (or a world←robot RigidTransform) at the
         frame's stamp; robot-mounted cameras need it. ``now`` is the tracker's clock (s, the stamps' epoch) for
         the time policy; None (offline) trusts the stamps. ``foot_refined``: the boxes' bottoms were moved onto
-        the feet (``foot_refine``), so their foot rows take ``refined_floor_noise``. Returns the number of boxes accepted; everything
-        else is counted in ``rejections``. Fuses whatever the reorder buffer releases.
+        the feet (``foot_refine``), so their foot rows take ``refined_floor_noise``. Returns the number of boxes
+        accepted; everything else is counted in ``rejections``. Fuses whatever the reorder buffer releases.
         """
         self.admitted_stamp = None
         where = f"camera {camera_id!r} at {stamp_s!r}"
