@@ -114,22 +114,23 @@ class Verifier:
         score) drop every proposal under the threshold whatever the CNN says, so those need no crop, and a
         frame with none above it needs no decode; the two-sided rule, or no threshold: all of them."""
         boxes = _check_boxes(boxes)
-        if self.mode == "paper":
-            thr = self.paper_threshold if self.threshold is None else self.threshold
-        elif self.fusion is not None and self.fusion.veto and self.fusion.cnn_weight >= 0:
-            thr = self.threshold
-        else:
-            thr = None
+        veto = self.fusion is not None and self.fusion.veto and self.fusion.cnn_weight >= 0
+        thr = self.decision_threshold(self.mode) if self.mode == "paper" or veto else None
         return boxes if thr is None else boxes[boxes[:, 4] >= thr]
+
+    def decision_threshold(self, mode: str, threshold: float | None = None) -> float | None:
+        """The score a kept detection reaches in ``mode``: ``threshold``, else the verifier's own, else in paper
+        mode the ACF threshold stored with the weights."""
+        thr = self.threshold if threshold is None else threshold
+        return self.paper_threshold if mode == "paper" and thr is None else thr
 
     def verify(self, rgb: np.ndarray, boxes: np.ndarray, mode: str | None = None,
                threshold: float | None = None) -> np.ndarray:
         """Verified detections (m, 5) ``[x y w h score]``, sorted by decreasing score."""
         mode = mode or self.mode
-        thr = self.threshold if threshold is None else threshold
+        thr = self.decision_threshold(mode, threshold)
         boxes = _check_boxes(boxes)
         if mode == "paper":
-            thr = self.paper_threshold if thr is None else thr
             cand = boxes[boxes[:, 4] >= thr]
             out = cand[self.logits(rgb, cand) > 0.0] if len(cand) else cand
         elif mode == "fused":
