@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from pdnav_core.bench.social import (
-    SCENES, SPAWN_CLEAR_M, Crowd, Perception, Scene, TrackerNoise, aggregate, bench_social, head_on_passes, make_scene,
-    run_episode, wilson,
+    BODY_A, BODY_B, SCENES, SPAWN_CLEAR_M, Crowd, Perception, Scene, TrackerNoise, aggregate, bench_social, body_force,
+    head_on_passes, make_scene, run_episode, wilson,
 )
 from pdnav_core.errors import ConfigError
 
@@ -48,10 +48,40 @@ def _closest_to_standing_robot(non_yielding: bool) -> float:
 
 
 def test_yielding_person_reacts_to_the_robot():
-    """A yielding walker steps round a standing robot, a non-yielding one walks through it. Even the yielding
-    one passes closer than contact (0.55 m): pysocialforce's pedestrians have no body."""
+    """A yielding walker steps round a standing robot clear of its body (contact: 0.55 m between centres; without
+    the body force pysocialforce's walker passed at 0.41 m), a non-yielding one walks through it."""
     hard, soft = _closest_to_standing_robot(True), _closest_to_standing_robot(False)
-    assert hard < 0.1 and 0.3 < soft < 0.55
+    assert hard < 0.1 and 0.6 < soft < 0.8
+
+
+def test_body_force_pushes_bodies_apart_and_respects_who_feels_whom():
+    pos = np.array([[0.0, 0.0], [0.6, 0.0], [0.0, 5.0]])
+    radii = np.array([0.3, 0.3, 0.25])
+    feels = ~np.eye(3, dtype=bool)
+    f = body_force(pos, radii, feels)
+    assert f[0] == pytest.approx([-BODY_A, 0.0]) and f[1] == pytest.approx([BODY_A, 0.0])  # at contact: A, apart
+    assert np.abs(f[2]).max() < 1e-9  # 4.45 m from anyone's body edge: nothing
+    gap = body_force(np.array([[0.0, 0.0], [0.76, 0.0]]), radii[:2], feels[:2, :2])
+    assert gap[0, 0] == pytest.approx(-BODY_A * math.exp(-0.16 / BODY_B))  # decays with range B
+    feels[0, 1] = False  # 0 ignores 1 (a non-yielding person and the robot), 1 still feels 0
+    f = body_force(pos, radii, feels)
+    assert f[0] == pytest.approx([0.0, 0.0]) and f[1] == pytest.approx([BODY_A, 0.0])
+    same = body_force(np.zeros((2, 2)), radii[:2], feels[:2, :2])
+    assert np.isfinite(same).all() and not same.any()  # coincident centres: no direction, no force
+
+
+def test_walkers_keep_their_bodies_apart():
+    """Two walkers head-on in a 2 m corridor at 1.2 m/s with 0.2 m of lateral offset pass each other with their
+    bodies (0.3 m each) at most touching; pysocialforce alone let their centres come within 0.10 m."""
+    sc = _scene((12.0, 2.0), (0.5, 0.4, 0.0), (1.0, 0.4), [[3.0, 1.1, 1.2, 0.0], [9.0, 0.9, -1.2, 0.0]],
+                [[(11.7, 1.1)], [(0.3, 0.9)]], [False, False])
+    crowd, closest = Crowd(sc, 0.1), math.inf
+    for _ in range(60):
+        crowd.step(np.array([-50.0, -50.0, 0.0]), np.zeros(2))
+        p = crowd.positions()
+        if (p[:, 0] < 1000).all():
+            closest = min(closest, float(np.hypot(*(p[0, :2] - p[1, :2]))))
+    assert 0.55 < closest < 1.2
 
 
 def test_known_clean_pass_person_far_from_the_path():

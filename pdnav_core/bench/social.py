@@ -10,6 +10,22 @@ velocity every step), so pedestrians react to it; a share of *non-yielding* pede
 scene without the robot. Pedestrians walk through a list of waypoints (the next one once within 0.8 m) and leave
 the scene at the last one (they would otherwise stand there, e.g. on the robot's goal at a corridor's end).
 
+Bodies: pysocialforce's pedestrians are points (its social force acts on centre distances and nothing keeps
+bodies apart; only its wall force subtracts an agent radius), so two walkers passing head-on came within 0.1 m
+of each other's centres and a yielding walker stepped round a standing robot at 0.41 m, inside the 0.55 m of
+contact. Each agent therefore has a disc, :data:`PERSON_RADIUS` for pedestrians and the planner's
+``robot_radius`` for the robot (the radii the collision metric uses), and every pedestrian also feels the body
+repulsion of the social-force model of Helbing, Farkas & Vicsek (2000, "Simulating dynamical features of escape
+panic", Nature 407),
+
+    f_ab = A exp((R_a + R_b - d_ab) / B) n_ab,  A = 2000 N / 80 kg,  B = 0.08 m,
+
+from every other pedestrian and, if it yields, from the robot (the robot's motion is its controller's; the
+non-yielding still ignore it). Its parameters are the paper's, not fitted here. That paper's contact terms
+(body compression k = 1.2e5 kg/s^2 and sliding friction, acting only once bodies overlap) are left out: their
+stiffness needs a step under 0.05 s against the bench's 0.1 s, and a contact is already counted when it happens.
+CrowdNav's ORCA humans and robot likewise avoid each other's discs (radius 0.3 m).
+
 The robot is a unicycle following pdnav's plan by pure pursuit (:func:`pdnav_core.planning.sim.pure_pursuit`,
 speed and turn-rate limits in :class:`~pdnav_core.planning.sim.RobotParams`) and replans as the planner service
 does (:class:`~pdnav_core.planning.replan.ReplanPolicy`). The planner sees people through
@@ -271,12 +287,39 @@ def _import_pysocialforce() -> Any:
     return pysocialforce
 
 
-class Crowd:
-    """The pedestrians of a scene, stepped by pysocialforce with the robot as the last agent."""
+BODY_A = 2000.0 / 80.0
+"""Body repulsion at contact, A / m of Helbing, Farkas & Vicsek 2000 (A = 2000 N, m = 80 kg) [m/s^2]."""
+BODY_B = 0.08  #: its range, B of Helbing, Farkas & Vicsek 2000 [m]
 
-    def __init__(self, scene: Scene, dt: float) -> None:
+
+def body_force(pos: np.ndarray, radii: np.ndarray, feels: np.ndarray) -> np.ndarray:
+    """(n, 2) accelerations of the bodies' repulsion, A exp((R_a + R_b - d_ab) / B) along n_ab (Helbing, Farkas &
+    Vicsek 2000), on each agent from every other; ``feels[a, b]`` False drops b's force on a. Coincident centres
+    (no direction) give none."""
+    diff = pos[:, None, :] - pos[None, :, :]
+    d = np.linalg.norm(diff, axis=2)
+    np.fill_diagonal(d, np.inf)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        mag = np.where(feels & (d > 0) & np.isfinite(d),
+                       BODY_A * np.exp((radii[:, None] + radii[None, :] - d) / BODY_B) / d, 0.0)
+    return (mag[:, :, None] * diff).sum(axis=1)
+
+
+class Crowd:
+    """The pedestrians of a scene, stepped by pysocialforce with the robot as the last agent.
+
+    Bodies: pedestrians have :data:`PERSON_RADIUS`, the robot ``robot_radius``; besides pysocialforce's forces,
+    which treat agents as points, each pedestrian feels :func:`body_force` from the others and (if it yields)
+    from the robot."""
+
+    def __init__(self, scene: Scene, dt: float, robot_radius: float = PlannerParams().robot_radius) -> None:
         psf = _import_pysocialforce()
         self.scene, self.n = scene, len(scene.peds)
+        self.radii = np.append(np.full(self.n, PERSON_RADIUS), robot_radius)
+        self.feels = ~np.eye(self.n + 1, dtype=bool)
+        self.feels[-1, :] = False  # the robot follows its controller
+        if self.n:
+            self.feels[: self.n, -1] = ~scene.non_yielding  # who does not yield ignores the robot
         self.next_wp = np.zeros(self.n, dtype=int)
         goals = np.array([r[0] if r else s[:2] for r, s in zip(scene.routes, scene.peds)], dtype=float).reshape(-1, 2)
         robot = np.array([[*scene.start[:2], 1e-3, 0.0, *scene.goal]])
@@ -316,6 +359,7 @@ class Crowd:
                 k = self.social_index
                 ny = self.scene.non_yielding
                 force[: self.n][ny] += (self.alone.forces[k].get_force() - parts[k][: self.n])[ny]
+            force += body_force(st[:, :2], self.radii, self.feels)
             force[-1] = 0.0
             self.sim.peds.step(force)
         st = self.sim.peds.state
@@ -404,7 +448,7 @@ def run_episode(scene: Scene, planner: str, seed: int, noise: TrackerNoise | Non
     policy = ReplanPolicy()
     sc = scene if people else replace(scene, peds=np.zeros((0, 4)), routes=[], groups=[],
                                       non_yielding=np.zeros(0, dtype=bool))
-    crowd = Crowd(sc, rp.dt)
+    crowd = Crowd(sc, rp.dt, pl.params.robot_radius)
     perception = Perception(crowd.n, noise, rp.dt, np.random.default_rng(seed))
     pose = np.array(sc.start, dtype=float)
     goal = np.array(sc.goal, dtype=float)
