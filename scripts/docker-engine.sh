@@ -24,7 +24,7 @@ install_compose() {
   tar -xzf "$tmp/compose_go-$compose_version.tar.gz" -C "$tmp" "compose_go-$compose_version/src/compose/docker-compose"
   echo "$compose_sha256  $tmp/compose_go-$compose_version/src/compose/docker-compose" | sha256sum --check --quiet
   mkdir -p "$plugins"
-  install -m 0755 "$tmp/compose_go-$compose_version/src/compose/docker-compose" "$plugins/docker-compose"
+  command install -m 0755 "$tmp/compose_go-$compose_version/src/compose/docker-compose" "$plugins/docker-compose"
   rm -rf "$tmp"
 }
 
