@@ -19,6 +19,7 @@ import dataclasses
 import itertools
 import json
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -57,19 +58,41 @@ def neighbour_mota(runs: list[dict]) -> None:
         r["neighbour_mota"] = round(float(np.mean(near)), 1)
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+@dataclass(frozen=True)
+class Tud:
+    """TUD-Stadtmitte as the world sweeps score it: calibrations, ground truth, and the refined detections."""
+
+    seq: Path
+    cals: dict
+    gt_path: Path
+    n_frames: int
+    dets: dict
+
+
+def tud_arguments(doc: str, argv: list[str] | None) -> argparse.Namespace:
+    """The command line the world sweeps share: --det, --foot-model, --calibration, --results."""
+    ap = argparse.ArgumentParser(description=doc.split("\n\n")[0])
     ap.add_argument("--det", required=True, help="pdnav detect TUD-Stadtmitte --out DET.txt")
     ap.add_argument("--foot-model", default="default", help="foot refinement model")
     ap.add_argument("--calibration", default=str(REPO_ROOT / "pdnav_core/data/demo/tud_stadtmitte_calibration.yaml"),
                     help="TUD-Stadtmitte's calibration")
     ap.add_argument("--results", default=str(RESULTS_DIR), help="folder for the JSON file")
-    args = ap.parse_args(argv)
+    return ap.parse_args(argv)
+
+
+def load_tud(args: argparse.Namespace, det_path: str | None = None) -> Tud:
+    """TUD-Stadtmitte with ``det_path``'s boxes (default ``--det``) refined once as ``pdnav track`` does."""
     seq = shared_path("datasets", "mot15", "TUD-Stadtmitte")
-    cals = load_calibrations(args.calibration)
     gt_path = seq / "gt" / "gt.txt"
     n_frames = int(np.loadtxt(gt_path, delimiter=",", ndmin=2)[:, 0].max())
-    dets = refined(seq, read_detections(args.det), load_foot_refiner(args.foot_model), MOT_FOOT_CONVENTION)
+    dets = refined(seq, read_detections(det_path or args.det), load_foot_refiner(args.foot_model), MOT_FOOT_CONVENTION)
+    return Tud(seq, load_calibrations(args.calibration), gt_path, n_frames, dets)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = tud_arguments(__doc__, argv)
+    tud = load_tud(args)
+    dets, cals, gt_path, n_frames = tud.dets, tud.cals, tud.gt_path, tud.n_frames
     base = mot_world_params()
     preset = {"accel_std": base.accel_std, "refined_height_frac": base.refined_floor_noise.height_frac,
               "confirm_window": base.confirm_window, "gate_probability": base.gate_probability,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 
 import numpy as np
@@ -275,3 +276,76 @@ def test_mot_world_results_coast_a_missed_person_only_inside_the_image() -> None
     assert {10, 11, 12} <= reported
     assert floor_to_image(cal.camera, cal.pose, res.floor)[1].all()
     assert max(reported) <= max(f for f, s in zip(range(1, 41), seen) if s) + 2
+
+
+def test_bearing_update_moves_a_track_across_its_ray_only():
+    """The bearing-only update (``kalman.bearing_update``): a track 10 m out on the x axis, a floor point 12 m out
+    at 5 degrees: the track moves onto the point's bearing at its own range (not to the point), the variance
+    across the ray shrinks to about the point's, along the ray it stays, and the velocity is left alone where
+    it is uncorrelated with the position."""
+    from pdnav_core.tracking.kalman import bearing_update
+
+    x = np.array([[10.0, 0.0, 0.3, -0.2]])
+    p = np.diag([0.25, 0.25, 1.0, 1.0])[None]
+    theta = np.deg2rad(5.0)
+    z = 12.0 * np.array([[np.cos(theta), np.sin(theta)]])
+    rot = np.array([[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]])
+    r = (rot @ np.diag([4.0, 0.01]) @ rot.T)[None]  # 2 m along the point's ray, 0.1 m across
+    xs, ps = bearing_update(x, p, z, r, np.zeros(2))
+    bearing = np.arctan2(xs[0, 1], xs[0, 0])
+    assert abs(np.hypot(*xs[0, :2]) - 10.0) < 0.05  # range kept
+    assert 0.95 * theta < bearing < theta  # (0.05 rad)^2 prior against (0.1 / 12 rad)^2: gain 0.97
+    np.testing.assert_allclose(xs[0, 2:], x[0, 2:])
+    across = np.array([-np.sin(bearing), np.cos(bearing)])
+    along = np.array([np.cos(bearing), np.sin(bearing)])
+    assert across @ ps[0, :2, :2] @ across < 0.1 * 0.25  # about (0.1 m * 10 / 12)^2 = 0.007 m^2
+    assert along @ ps[0, :2, :2] @ along > 0.24
+    np.testing.assert_allclose(ps[0], ps[0].T)
+
+
+def _occluded_far_walker(params: WorldTrackerParams) -> tuple[float, int]:
+    """A level camera at head height (1.6 m), a person standing 18 m away and a nearer one (12 m) walking across in
+    front of them. While the nearer box covers more than half of the middle half of the far one's bottom (its
+    feet), the far box's bottom is moved a fifth of the way down to the nearer one's (what the foot refinement
+    does with hidden feet). Returns the far person's largest floor error and the number of ids that tracked them
+    (confirmed tracks more than 3 m behind the nearer person)."""
+    cal = ceiling_camera((0.0, 0.0, 1.6), (0.0, 10.0, 1.6), focal=800.0)
+    far, near = Walker(0.4, 18.0, 0.0, 0.0, 1.75), Walker(-3.0, 12.0, 0.4, 0.0, 1.7)
+    rng = np.random.default_rng(5)
+    tracker = WorldTracker({"cam": cal}, params)
+    worst, ids = 0.0, set()
+    for k in range(int(12 * FPS)):
+        t = k / FPS
+        boxes, seen = render_boxes(cal, cal.pose, np.stack([far.position(t), near.position(t)]), np.array([1.75, 1.7]),
+                                   rng, 0.5)
+        assert seen.all()
+        (fx, fy, fw, fh, _), (nx, ny, nw, nh, _) = boxes
+        covered = max(0.0, min(fx + 0.75 * fw, nx + nw) - max(fx + 0.25 * fw, nx)) / (0.5 * fw)
+        if covered > 0.5:
+            boxes[0, 3] += 0.2 * (ny + nh - fy - fh)  # 7 px, 2 foot-row std, 1.9 m toward the camera
+        tracker.add_detections("cam", t, boxes)
+        behind = [tr for tr in tracker.tracks_at(t, confirmed_only=True) if tr.y > 15.0]
+        if behind:
+            worst = max(worst, min(np.hypot(tr.x - far.x0, tr.y - far.y0) for tr in behind))
+        ids |= {tr.id for tr in behind}
+    return worst, len(ids)
+
+
+def test_hidden_feet_give_the_bearing_not_the_range():
+    """Per-box cue selection by the track (``hidden_feet_px``): with the rule the far person keeps one track, under
+    0.5 m off, while a nearer person hides their feet (their boxes update its bearing only); without it the
+    corrupted foot rows drag the track metres toward the camera."""
+    from pdnav_core.tracking.presets import MOT_HIDDEN_FEET_PX
+
+    base = WorldTrackerParams(max_position_std=3.0)
+    with_rule, ids = _occluded_far_walker(dataclasses.replace(base, hidden_feet_px=MOT_HIDDEN_FEET_PX))
+    without, _ = _occluded_far_walker(base)
+    assert with_rule < 0.5 and ids == 1, (with_rule, ids)
+    assert without > 1.5, without
+
+
+def test_feet_span_is_checked():
+    from pdnav_core.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="feet_span"):
+        WorldTrackerParams(feet_span=1.5)

@@ -7,6 +7,7 @@ import time
 import numpy as np
 
 from pdnav_core.tracking.params import WorldTrackerParams
+from pdnav_core.tracking.presets import MOT_HIDDEN_FEET_PX
 from pdnav_core.tracking.synthetic import ceiling_camera, render_boxes
 from pdnav_core.tracking.world import WorldTracker
 
@@ -17,7 +18,8 @@ def time_world_update(n_tracks: int, association: str = "nn", frames: int = 300,
 
     Walkers circle (radius 0.5 m, 0.4 m/s) around the points of a grid 1.5 m apart centred in the view of a
     camera 8 m up, so every one stays in view and is detected every frame (15 Hz, 1.5 px pixel noise).
-    ``measurement`` is the floor measurement (``foot`` or ``foot_height``, see WorldTrackerParams).
+    ``measurement`` is the floor measurement (``foot`` or ``foot_height``, see WorldTrackerParams); ``foot`` is timed
+    with the MOT world preset's hidden-feet rule on (``presets.MOT_HIDDEN_FEET_PX``), the more work of the two.
     Returns the median and 90th percentile after ``warmup`` frames and the confirmed tracks at the end.
     """
     rng = np.random.default_rng(seed)
@@ -29,7 +31,7 @@ def time_world_update(n_tracks: int, association: str = "nn", frames: int = 300,
     omega = 0.4 / 0.5
     heights = np.full(n_tracks, 1.75)
     params = WorldTrackerParams(association=association, reorder_window_s=0.0,  # type: ignore[arg-type]
-                                measurement=measurement)  # type: ignore[arg-type]
+                                measurement=measurement, hidden_feet_px=MOT_HIDDEN_FEET_PX)  # type: ignore[arg-type]
     tracker = WorldTracker({"cam": cal}, params)
     times = []
     for f in range(frames):

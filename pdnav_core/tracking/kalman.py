@@ -80,6 +80,48 @@ def update_information(x: np.ndarray, p: np.ndarray, info: np.ndarray, info_vect
     return np.einsum("tij,tj->ti", p, eta), p
 
 
+def _bearing_terms(x: np.ndarray, z: np.ndarray, r: np.ndarray,
+                   origin: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Bearing Jacobians (T, n) and bearings (T,) of states ``x`` (T, n), bearings (T,) and angular variances (T,)
+    of floor points ``z`` (T, 2) with noise ``r`` (T, 2, 2), seen from ``origin`` (``bearing_update``)."""
+    dx, dy = x[:, 0] - origin[0], x[:, 1] - origin[1]
+    rho2 = dx * dx + dy * dy
+    jac = np.zeros(x.shape)
+    jac[:, 0], jac[:, 1] = -dy / rho2, dx / rho2
+    rel = z - origin
+    theta_z = np.arctan2(rel[:, 1], rel[:, 0])
+    normal = np.stack([-np.sin(theta_z), np.cos(theta_z)], axis=1)
+    var = np.einsum("ti,tij,tj->t", normal, r, normal) / np.einsum("ti,ti->t", rel, rel)
+    return jac, np.arctan2(dy, dx), theta_z, var
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    return np.angle(np.exp(1j * angle))
+
+
+def bearing_update(x: np.ndarray, p: np.ndarray, z: np.ndarray, r: np.ndarray,
+                   origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    r"""Update stacked filters (states (T, n) whose first two entries are the floor position x, y; covariances
+    (T, n, n)) with the bearing from ``origin`` (2,) of floor points ``z`` (T, 2) of noise ``r`` (T, 2, 2), one
+    point per filter, and nothing of their range: the scalar EKF update, Joseph form, with
+
+    .. math::
+        h(\mathbf{x}) = \operatorname{atan2}(y - o_y, x - o_x), \qquad
+        H = \frac{1}{\rho^2}\,[-(y - o_y),\; x - o_x,\; 0, \dots], \qquad
+        \sigma_\theta^2 = \frac{\mathbf{n}^T R\, \mathbf{n}}{\rho_z^2},
+
+    :math:`\nu = \theta_z - h(\mathbf{x})` wrapped to ±π, :math:`\rho` the filter's range, :math:`\rho_z` the
+    point's and :math:`\mathbf{n}` the unit normal to the point's ray (its noise across the ray, as an angle)."""
+    jac, theta, theta_z, var = _bearing_terms(x, z, r, origin)
+    nu = _wrap(theta_z - theta)
+    ph = np.einsum("tij,tj->ti", p, jac)
+    k = ph / (np.einsum("ti,ti->t", jac, ph) + var)[:, None]
+    x = x + k * nu[:, None]
+    i_kh = np.eye(p.shape[1])[None] - k[:, :, None] * jac[:, None, :]
+    p = i_kh @ p @ i_kh.transpose(0, 2, 1) + var[:, None, None] * k[:, :, None] * k[:, None, :]
+    return x, p
+
+
 def new_filter(mean: np.ndarray, cov: np.ndarray, dim_z: int) -> KalmanFilter:
     """A filterpy KalmanFilter holding state ``mean`` (n,) with covariance ``cov`` (n, n), measuring the first
     ``dim_z`` entries."""

@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+import numpy as np
 from scipy.stats import chi2
 
 from pdnav_core.errors import ConfigError
@@ -89,6 +90,23 @@ class WorldTrackerParams(TrackerParams):
     ``pdnav_core.tracking.foot_refine``): a foot row of 2% of the box height instead of 4%, as chosen on
     TUD-Stadtmitte by ``scripts/foot_refine_study.py`` (``results/foot_refine_study.json``); the MOT world preset
     keeps it."""
+    hidden_feet_px: float | None = None
+    """Per-box cue selection by the track (``foot`` measurement): a detection associated with a track whose feet,
+    at the row the track's floor position projects to, lie inside another box of the frame reaching at least this
+    much lower (px; a nearer person) updates only the track's bearing, not its range (``kalman.bearing_update``):
+    a hidden foot row is a guess. The row is the track's, not the box's, which the occlusion corrupts. None: off
+    (the default: a person hidden longer than ``max_position_std`` allows in range is deleted, which a camera
+    looking down on crossing people meets; the MOT world preset turns it on, ``presets.MOT_HIDDEN_FEET_PX``)."""
+    hidden_feet_sigma: float = 1.0
+    """... and whose bottom lies more than this many foot-row standard deviations (``FloorNoise``: pixel noise and
+    ``height_frac`` of the box height) below the track's row: a hidden foot row that agrees with the track, or lies
+    above it, is kept (annotated boxes of hidden people have right ones; a refined bottom pulled onto a nearer
+    person's feet lies lower)."""
+    feet_span: float = 0.5
+    """Where a box's feet are, as the centred part of its width that a nearer box must overlap (0: the centre
+    column only, as ``foot_height``'s rule; 1: the whole bottom edge). Detector boxes are wider than people
+    (ACF's fixed aspect), so a nearer box may hide the feet without covering the centre column. Chosen on
+    TUD-Stadtmitte (``scripts/world_hidden_feet_sweep.py``, ``results/world_hidden_feet_sweep.json``)."""
     measurement: Literal["foot", "foot_height"] = "foot"
     """``foot``: the box's foot point back-projected (``pdnav_core.geometry.floor``). ``foot_height``: the foot
     point fused with the box's height and a person-height prior, with per-box truncation and occlusion cues
@@ -116,6 +134,10 @@ class WorldTrackerParams(TrackerParams):
                               "seq_window_s >= 0")
         if self.measurement not in MEASUREMENTS:
             raise ConfigError(f"measurement must be one of {MEASUREMENTS}, got {self.measurement!r}")
+        if (not 0.0 <= self.feet_span <= 1.0 or not self.hidden_feet_sigma >= 0.0
+                or (self.hidden_feet_px is not None and not np.isfinite(self.hidden_feet_px))):
+            raise ConfigError(f"need feet_span in [0, 1], hidden_feet_sigma >= 0 and hidden_feet_px finite or None, got "
+                              f"{self.feet_span}, {self.hidden_feet_sigma}, {self.hidden_feet_px}")
         if self.max_future_s < 0 or self.resync_messages < 2 or self.resync_tolerance_s <= 0:
             raise ConfigError(f"need max_future_s >= 0, resync_messages >= 2 and resync_tolerance_s > 0, got "
                               f"{self.max_future_s}, {self.resync_messages}, {self.resync_tolerance_s}")

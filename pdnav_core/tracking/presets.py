@@ -60,11 +60,18 @@ MOT_WORLD_GATE = 0.999
 best mean MOTA among those keeping IDF1 >= 75 and MOTP <= 0.35 m; every other swept parameter stayed as it was."""
 
 
+MOT_HIDDEN_FEET_PX = 10.0
+"""The world preset's hidden-feet rule (``WorldTrackerParams.hidden_feet_px``): 10 px, as the ``foot_height``
+measurement's occlusion rule (``HeightPrior.occlusion_px``), with ``feet_span`` 0.5; on TUD-Stadtmitte
+(``scripts/world_hidden_feet_sweep.py``, ``results/world_hidden_feet_sweep.json``) it removes most of the
+tracks that a nearer person's feet pulled metres off (false positives and misses both)."""
+
+
 def mot_world_params(association: str = "nn", min_score: float | None = None,
                      measurement: str = "foot") -> WorldTrackerParams:
     """World-frame parameters for 25 fps pedestrian sequences (offline: no reorder window); the MOT confirmation
-    and deletion rules of the WorldTrackerParams defaults (its ``refined_floor_noise`` too), a wider foot-row noise
-    and position limit."""
+    and deletion rules of the WorldTrackerParams defaults (its ``refined_floor_noise`` and ``feet_span`` too), a
+    wider foot-row noise and position limit, and the hidden-feet rule."""
     return WorldTrackerParams(
         association=association,  # type: ignore[arg-type]
         min_score=MOT_MIN_SCORE if min_score is None else min_score,
@@ -72,5 +79,6 @@ def mot_world_params(association: str = "nn", min_score: float | None = None,
         floor_noise=MOT_WORLD_FLOOR_NOISE,
         max_position_std=3.0,
         gate_probability=MOT_WORLD_GATE,
+        hidden_feet_px=MOT_HIDDEN_FEET_PX,
         measurement=measurement,  # type: ignore[arg-type]
     )

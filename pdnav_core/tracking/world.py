@@ -29,13 +29,14 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from pdnav_core.geometry.calibration import Calibration
-from pdnav_core.geometry.floor import floor_to_image, project_boxes
+from pdnav_core.geometry.camera import CameraModel
+from pdnav_core.geometry.floor import FloorNoise, floor_to_image, project_boxes
 from pdnav_core.geometry.height_prior import fuse_foot_and_height
 from pdnav_core.geometry.transforms import RigidTransform, planar_pose
 from pdnav_core.errors import PdnavError
 from pdnav_core.tracking.clock import CameraClock
-from pdnav_core.tracking.kalman import (cv_process_noise, cv_transition, max_eig2, new_filter, predict_many,
-                                        update_information, update_many)
+from pdnav_core.tracking.kalman import (bearing_update, cv_process_noise, cv_transition, max_eig2,
+                                        new_filter, predict_many, update_information, update_many)
 from pdnav_core.tracking.params import WorldTrackerParams
 from pdnav_core.tracking.track import TrackEstimate, TrackState
 from pdnav_core.tracking.trackset import TrackSet
@@ -59,6 +60,30 @@ class _Measurement:
     world_from_cam: RigidTransform
     info: np.ndarray | None = None
     info_vector: np.ndarray | None = None
+    occluders: np.ndarray | None = None
+    """(n, 5) every valid box of the frame, and ``own`` (D,) the row of each of ``boxes`` in it (``_View``)."""
+    own: np.ndarray | None = None
+    noise: FloorNoise | None = None
+    """The foot-pixel noise the boxes were projected with."""
+
+
+@dataclass(frozen=True)
+class _View:
+    """A message's camera and boxes: ``boxes`` (D, 5) those fused, ``occluders`` (n, 5) every valid box of the frame
+    (also those giving no floor point: they still hide people), ``own`` (D,) each fused box's row in it, and the
+    foot-pixel ``noise`` of the boxes."""
+
+    camera: CameraModel
+    world_from_cam: RigidTransform
+    boxes: np.ndarray
+    occluders: np.ndarray
+    own: np.ndarray
+    noise: FloorNoise
+
+    @property
+    def camera_xy(self) -> np.ndarray:
+        """The camera's floor position (m): the origin of bearings."""
+        return self.world_from_cam.translation[:2]
 
 
 class _FloorTrackSet(TrackSet):
@@ -72,6 +97,8 @@ class _FloorTrackSet(TrackSet):
         self.info: np.ndarray | None = None
         """(D, 3, 3) and (D, 3): what the detections being fused say about (x, y, H) (``FloorPoints.info``)."""
         self.info_vector: np.ndarray | None = None
+        self.view: _View | None = None
+        """The camera and boxes of the message being fused, for the hidden-feet rule (``_feet_hidden``)."""
 
     def accel_var(self, track: TrackState) -> float:
         return self.wp.accel_std**2
@@ -108,8 +135,39 @@ class _FloorTrackSet(TrackSet):
         x, p = self._stack(tracks)
         if self.with_height:
             self._store(tracks, *update_information(x, p, self.info[det], self.info_vector[det], _HEIGHT_SLOTS))
-        else:
-            self._store(tracks, *update_many(x, p, z[det], r[det]))
+            return
+        det = np.asarray(det)
+        hidden = self._feet_hidden(x, det)
+        full, hid = np.flatnonzero(~hidden), np.flatnonzero(hidden)
+        if len(full):
+            self._store([tracks[i] for i in full], *update_many(x[full], p[full], z[det[full]], r[det[full]]))
+        if len(hid):
+            xy_cam = self.view.camera_xy
+            self._store([tracks[i] for i in hid], *bearing_update(x[hid], p[hid], z[det[hid]], r[det[hid]], xy_cam))
+
+    def _feet_hidden(self, x: np.ndarray, det: np.ndarray) -> np.ndarray:
+        """Which of the tracks ``x`` (T, n), about to be updated with detections ``det`` (T,), see them with their
+        feet hidden (``WorldTrackerParams.hidden_feet_px``): the track's floor position projected into the image
+        gives the row where its feet should be. If a stretch of ``feet_span`` of the box's width, centred, on that
+        row lies inside another box of the frame reaching at least ``hidden_feet_px`` lower (a nearer person), and
+        the box's bottom lies more than ``hidden_feet_sigma`` of its foot-row noise below that row, the bottom is
+        taken for a guess pulled toward the nearer person's feet (where the foot refinement tends to put hidden
+        feet) and only the box's bearing updates the track. The track's row decides, not the box's: the box's own
+        bottom is what the occlusion corrupts. ``foot`` measurement only (``foot_height`` has its own cue rules)."""
+        px, view = self.wp.hidden_feet_px, self.view
+        if px is None or view is None or len(view.occluders) < 2:
+            return np.zeros(len(det), dtype=bool)
+        v = floor_to_image(view.camera, view.world_from_cam, x[:, :2])[0][:, 1]
+        own = view.boxes[det]
+        half = 0.5 * self.wp.feet_span * own[:, 2]
+        mid = own[:, 0] + 0.5 * own[:, 2]
+        ox, oy, ow, oh = view.occluders[:, :4].T
+        covered = ((mid + half)[:, None] >= ox[None]) & ((mid - half)[:, None] <= (ox + ow)[None])
+        hidden = covered & (v[:, None] > oy[None]) & ((oy + oh)[None] >= v[:, None] + px)
+        hidden[np.arange(len(det)), view.own[det]] = False
+        row_std = np.sqrt(view.noise.pixel_sigma**2 + (view.noise.height_frac * own[:, 3]) ** 2)
+        low = own[:, 1] + own[:, 3] > v + self.wp.hidden_feet_sigma * row_std
+        return hidden.any(axis=1) & low
 
     def new_filter(self, j: int, z: np.ndarray, r: np.ndarray) -> KalmanFilter:
         """At rest; with the height state, the box's (x, y, H) under the height prior."""
@@ -215,7 +273,7 @@ class WorldTracker:
         v = floor.valid & ~odd
         m = _Measurement(camera_id, stamp, floor.xy[v], floor.cov[v], boxes[v], world_from_cam,
                          None if floor.info is None else floor.info[v],
-                         None if floor.info_vector is None else floor.info_vector[v])
+                         None if floor.info_vector is None else floor.info_vector[v], boxes, np.flatnonzero(v), noise)
         heapq.heappush(self._buffer, (stamp, next(self._seq), m))
         self._newest = max(self._newest, stamp if now is None else min(stamp, float(now)))
         self._release(self._newest - self.params.reorder_window_s)
@@ -273,6 +331,7 @@ class WorldTracker:
             return floor_to_image(cal.camera, m.world_from_cam, xy)[1]
 
         self._set.info, self._set.info_vector = m.info, m.info_vector
+        self._set.view = _View(cal.camera, m.world_from_cam, m.boxes, m.occluders, m.own, m.noise)
         self._set.step(m.stamp, m.xy, m.cov, m.boxes, m.camera_id, expected)
         self._fused_until = m.stamp
 
