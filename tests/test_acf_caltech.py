@@ -212,6 +212,10 @@ def test_ldcf_convolution_is_conv2_with_the_fast_kernel_equal():
         ref = ldcf_planes(level, filters)
         assert ref.shape == (20, 11, 9)  # MATLAB round(21/2) = 11, round(17/2) = 9
         np.testing.assert_array_equal(fast.ldcf_planes(level, filters), ref)
+        full = ldcf_planes(level, filters, halve=False)  # pdnav's unhalved LDCF (small model of the pair)
+        assert full.shape == (20, 21, 17)
+        np.testing.assert_array_equal(full[3], conv2_same_fma(level[3], filters[:, :, 3, 0]))
+        np.testing.assert_array_equal(fast.ldcf_planes(level, filters, False), full)
 
 
 # ------------------------------------------------------------------------------------------------ formats

@@ -105,8 +105,9 @@ def test_pair_offset_cli_writes_a_calibrated_small_model(shared: Path, tmp_path:
     text = capsys.readouterr().out
     best = float(text.rsplit("(scores ", 1)[1].split(")")[0])
     assert text.count("offset ") == 3 and "<- best" in text
-    m = load_model(out)
-    assert m.info["score_offset"] == best and m.opts.casc_thr == pytest.approx(load_model_any("small").opts.casc_thr + best)
+    m, shipped = load_model(out), load_model_any("small")
+    assert m.info["score_offset"] == pytest.approx(shipped.info.get("score_offset", 0.0) + best)  # offsets add up
+    assert m.opts.casc_thr == pytest.approx(shipped.opts.casc_thr + best)
 
 
 def test_threads_give_the_same_windows_in_the_same_order(half_frame: np.ndarray, shared: Path) -> None:

@@ -185,6 +185,7 @@ def test_caltech_options_are_validated() -> None:
 
     with pytest.raises(ConfigError, match="ldcf needs shrink 2"):
         TrainConfig(ldcf=(5, 4))
+    assert TrainConfig(ldcf=(5, 4), ldcf_halve=False).detector_options().cascade_shrink == 4
     with pytest.raises(ConfigError, match="odd width"):
         TrainConfig(shrink=2, ldcf=(4, 4))
     with pytest.raises(ConfigError, match="shrink must be one of"):
@@ -212,6 +213,40 @@ def test_cli_trains_small_window_model(tiny_data: tuple[Path, Path], tmp_path: P
     img = cv2.imread(str(sorted(neg.iterdir())[0]))[:, :, ::-1].copy()
     boxes = AcfDetector(model).detect(img)
     assert boxes.shape[0] > 0 and boxes[:, 3].min() == pytest.approx(50.0, abs=0.5)
+
+
+def test_cli_trains_unhalved_ldcf_small_model_that_pairs(tiny_data: tuple[Path, Path], tmp_path: Path) -> None:
+    """`--ldcf 3,4 --no-ldcf-halve` on the small geometry at shrink 4: 40 filtered channels scanned at the
+    pyramid's shrink (16 x 8 cells), so the model pairs with the shipped 100-px model on its pyramid; the pair's
+    fast and reference paths give the same windows, and a halving LDCF small model is refused."""
+    from dataclasses import replace
+
+    from pdnav_core.acf.detector import load_model_any
+    from pdnav_core.acf.model import load_model
+    from pdnav_core.acf.pair import AcfPairDetector, check_pair
+    from pdnav_core.errors import ModelFormatError
+    from pdnav.cli.main import main
+
+    pos, neg = tiny_data
+    out = tmp_path / "small_ldcf.npz"
+    rc = main(["train", "acf", "--out", str(out), "--pos-dir", str(pos), "--neg-dir", str(neg), "--n-weak", "4,8",
+               "--n-neg", "60", "--n-acc-neg", "100", "--n-per-neg", "10", "--model-ds", "50,20.5",
+               "--model-ds-pad", "64,32", "--max-depth", "3", "--ldcf", "3,4", "--no-ldcf-halve"])
+    assert rc == 0
+    small = load_model(out)
+    o = small.opts
+    assert (o.n_filters, o.ldcf_halve, o.cascade_shrink, o.window_cells) == (4, False, 4, (16, 8))
+    assert small.filters.shape == (3, 3, 10, 4) and small.n_features == 16 * 8 * 40
+    assert int(small.fids.max()) >= 16 * 8 * 10  # the trees read filtered channels beyond the first bank
+    large = load_model_any("large")
+    img = cv2.imread(str(sorted(neg.iterdir())[0]))[:, :, ::-1].copy()
+    fast_raw = AcfPairDetector(large, small).detect_raw(img)
+    ref_raw = AcfPairDetector(large, small, fast=False).detect_raw(img)
+    np.testing.assert_array_equal(fast_raw, ref_raw)
+    assert (fast_raw[:, 4] < 100).any()  # the small model's windows are there
+    halving = replace(small, opts=replace(o, ldcf_halve=True))
+    with pytest.raises(ModelFormatError, match="pyramid's shrink"):
+        check_pair(large, halving)
 
 
 def test_small_window_positives_are_the_large_ones_resampled(tiny_data: tuple[Path, Path]) -> None:

@@ -86,7 +86,8 @@ def test_train_acf_small_recipe_is_the_shipped_small_model() -> None:
     line = next(t for t in (MODELS_DIR / "acf_small_train.log").read_text().splitlines() if "] config: " in t)
     recorded = ast.literal_eval(line.split("] config: ", 1)[1])
     parsed = asdict(train_config(build_parser().parse_args(
-        ["train", "acf", "--model-ds", "50,20.5", "--model-ds-pad", "64,32", "--max-depth", "3"])))
+        ["train", "acf", "--model-ds", "50,20.5", "--model-ds-pad", "64,32", "--max-depth", "3", "--ldcf", "3,4",
+         "--no-ldcf-halve"])))
     for folder in ("pos_dir", "neg_dir"):  # the shared folders of the machine that trained it
         recorded.pop(folder), parsed.pop(folder)
     assert {k: parsed[k] for k in recorded} == recorded

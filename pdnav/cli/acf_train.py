@@ -28,7 +28,8 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
             "crops (mirrors included), negatives = person-free images, stages of 32/128/512/2048 depth-2 trees "
             "with hard-negative mining between stages. The defaults are the recipe of the shipped model "
             "(pdnav_core/models/acf_default.npz, the 100-px model); the default detector's 50-px model "
-            "(acf_small.npz) is --model-ds 50,20.5 --model-ds-pad 64,32 --max-depth 3; the toolbox's own settings are --n-neg 5000 --n-acc-neg 10000 "
+            "(acf_small.npz) is --model-ds 50,20.5 --model-ds-pad 64,32 --max-depth 3 --ldcf 3,4 --no-ldcf-halve, "
+            "then `pdnav train acf-pair-offset`; the toolbox's own settings are --n-neg 5000 --n-acc-neg 10000 "
             "--neg-scales 1 --no-neg-flip --no-part-negatives --no-big-negatives. The channel and tree options "
             "of the toolbox's Caltech models are available (--shrink 2 --soft-bin 1 --color-smooth 0 "
             "--max-depth 5 --real-boost, plus --ldcf 5,4 for LDCF). Writes the model (native npz) and its log "
@@ -68,7 +69,11 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
                    help="real AdaBoost (leaves output half log-odds) instead of discrete (Caltech models use it)")
     p.add_argument("--ldcf", default=None, metavar="W,N",
                    help="LDCF: learn N decorrelating WxW filters per channel from the positives (paper: 5,4; "
-                        "needs --shrink 2); None = plain ACF")
+                        "needs --shrink 2 unless --no-ldcf-halve); None = plain ACF")
+    p.add_argument("--ldcf-halve", action=argparse.BooleanOptionalAction, default=True,
+                   help="LDCF: halve the filtered channels as the toolbox does (cascade cells of 2x the shrink); "
+                        "--no-ldcf-halve scans them at the shrink, so a shrink-4 model shares a plain "
+                        "model's pyramid (the default detector's pair)")
     p.add_argument("--model-ds", default="100,41", metavar="H,W",
                    help="object size in the window (toolbox modelDs); the default detector's small model: 50,20.5")
     p.add_argument("--model-ds-pad", default="128,64", metavar="H,W",
@@ -118,7 +123,7 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
     c.add_argument("--out", required=True, help="output .npz (the calibrated small model)")
     c.add_argument("--scene-scale", type=float, default=0.35,
                    help="resize factor of the scenes (0.35 puts most of their people at 50-130 px)")
-    c.add_argument("--offsets", default="-10,30,2.5", metavar="LO,HI,STEP", help="offset grid searched")
+    c.add_argument("--offsets", default="-20,30,2.5", metavar="LO,HI,STEP", help="offset grid searched")
     c.add_argument("--scene-dir", default=shared_default(*SCENE_DIR),
                    help="full scenes with Pascal VOC person boxes (the default is under $PDNAV_SHARED)")
     c.set_defaults(func=_pair_offset)
@@ -157,7 +162,8 @@ def train_config(args: argparse.Namespace) -> TrainConfig:
                        pos_m_trn=args.pos_m_trn, part_negatives=args.part_negatives,
                        big_negatives=args.big_negatives, neg_flip=args.neg_flip, neg_scales=neg_scales,
                        shrink=args.shrink, soft_bin=args.soft_bin, color_smooth=args.color_smooth,
-                       discrete=not args.real_boost, ldcf=ldcf, tree=tree, model_ds=model_ds,
+                       discrete=not args.real_boost, ldcf=ldcf, ldcf_halve=args.ldcf_halve, tree=tree,
+                       model_ds=model_ds,
                        model_ds_pad=model_ds_pad, scene_dir=args.scene_dir, scene_positives=args.scene_positives,
                        scene_negatives=args.scene_negatives, scene_min_height=args.scene_min_height)
 

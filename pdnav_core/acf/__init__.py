@@ -7,7 +7,8 @@ Detection::
     boxes = det.detect(rgb)   # (n, 5) float64 [x, y, w, h, score], toolbox coordinates, by decreasing score
 
 ``"default"`` is the pair of the shipped 100-px and 50-px models on one channel pyramid
-(:class:`AcfPairDetector`, people from 50 px); ``"large"`` the 100-px model alone.
+(:class:`AcfPairDetector`, people from 50 px; the 50-px model is LDCF with 3x3 filters at the pyramid's shrink);
+``"large"`` the 100-px model alone.
 
 Every toolbox model loads: ``AcfInriaDetector``, the small-people ``AcfCaltech+Detector`` (softBin 1, shrink 2,
 depth-5 trees) and the LDCF models (``LdcfCaltechDetector``, ``LdcfInriaDetector``: decorrelating filters on

@@ -62,14 +62,15 @@ class AcfDetector:
 
     def scanned(self, level: np.ndarray) -> np.ndarray:
         """What the cascade scans of one pyramid level: the level itself, or for LDCF its filtered, halved
-        ``(C*n_filters, h/2, w/2)`` version (spec §C9)."""
+        ``(C*n_filters, h/2, w/2)`` version (spec §C9; not halved for ``ldcf_halve`` False)."""
         if self.model.filters is None:
             return level
+        halve = self.model.opts.ldcf_halve
         if self.fast:
             from pdnav_core.acf import fast as kernels
 
-            return kernels.ldcf_planes(level, self.model.filters)
-        return ldcf_planes(level, self.model.filters)
+            return kernels.ldcf_planes(level, self.model.filters, halve)
+        return ldcf_planes(level, self.model.filters, halve)
 
     def scans(self, scales: np.ndarray) -> list[Scan]:
         """This model's cascade on every level of a pyramid of ``scales``."""

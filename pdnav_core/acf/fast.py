@@ -583,52 +583,118 @@ def _fma32(typingctx, a, b, c):  # pragma: no cover - compiled into the kernels
 
 
 @numba.njit(**_JIT)
+def _ldcf_rows3(xp, k, plane, wp):  # pragma: no cover - jitted
+    """conv2(·, ``k``, 'same') of a 3x3 kernel straight into ``plane`` (h, w), row by row: the nine fused terms of
+    :func:`_ldcf_accumulate` in the same order, in one pass (one store per value, no accumulator round trips)."""
+    h, w = plane.shape
+    k02, k12, k22 = k[0, 2], k[1, 2], k[2, 2]
+    k01, k11, k21 = k[0, 1], k[1, 1], k[2, 1]
+    k00, k10, k20 = k[0, 0], k[1, 0], k[2, 0]
+    zero = np.float32(0.0)
+    for r in range(h):
+        # output (r, s) reads source (r + 1 - u, s + 1 - v) at b + (2 - u)*wp + 2 - v + s (slices: no index checks)
+        b = r * wp
+        s02, s12, s22 = xp[b + 2 * wp:b + 2 * wp + w], xp[b + wp:b + wp + w], xp[b:b + w]
+        s01, s11, s21 = xp[b + 2 * wp + 1:b + 2 * wp + 1 + w], xp[b + wp + 1:b + wp + 1 + w], xp[b + 1:b + 1 + w]
+        s00, s10, s20 = xp[b + 2 * wp + 2:b + 2 * wp + 2 + w], xp[b + wp + 2:b + wp + 2 + w], xp[b + 2:b + 2 + w]
+        row = plane[r]
+        for i in range(w):
+            a = _fma32(k02, s02[i], zero)
+            a = _fma32(k12, s12[i], a)
+            a = _fma32(k22, s22[i], a)
+            a = _fma32(k01, s01[i], a)
+            a = _fma32(k11, s11[i], a)
+            a = _fma32(k21, s21[i], a)
+            a = _fma32(k00, s00[i], a)
+            a = _fma32(k10, s10[i], a)
+            row[i] = _fma32(k20, s20[i], a)
+
+
+@numba.njit(**_JIT)
+def _ldcf_accumulate(xp, k, acc, wp):  # pragma: no cover - jitted
+    """``acc`` = conv2(·, ``k``, 'same') of the zero-padded channel ``xp`` (flat, row length ``wp``), output
+    (r, s) at ``r*wp + s``: per output value, fused terms in the reference's order (source column ascending,
+    then source row descending), each pass of five source rows one long vectorised loop."""
+    kw = k.shape[0]
+    o = kw // 2
+    n = acc.size
+    acc[:] = 0.0
+    for v in range(kw - 1, -1, -1):
+        u = 0
+        while u + 5 <= kw:
+            k0, k1, k2, k3, k4 = k[u, v], k[u + 1, v], k[u + 2, v], k[u + 3, v], k[u + 4, v]
+            b0 = (2 * o - u) * wp + 2 * o - v
+            s0, s1, s2 = xp[b0:b0 + n], xp[b0 - wp:b0 - wp + n], xp[b0 - 2 * wp:b0 - 2 * wp + n]
+            s3, s4 = xp[b0 - 3 * wp:b0 - 3 * wp + n], xp[b0 - 4 * wp:b0 - 4 * wp + n]
+            for i in range(n):
+                a = _fma32(k0, s0[i], acc[i])
+                a = _fma32(k1, s1[i], a)
+                a = _fma32(k2, s2[i], a)
+                a = _fma32(k3, s3[i], a)
+                acc[i] = _fma32(k4, s4[i], a)
+            u += 5
+        while u < kw:
+            kk = k[u, v]
+            b0 = (2 * o - u) * wp + 2 * o - v
+            row = xp[b0:b0 + n]
+            for i in range(n):
+                acc[i] = _fma32(kk, row[i], acc[i])
+            u += 1
+
+
+@numba.njit(**_JIT)
+def _ldcf_buffers(level, kw):  # pragma: no cover - jitted
+    """The zero-padded flat channel buffer (row length ``wp = w + kw - 1``), the flat accumulator, and ``wp``."""
+    h, w = level.shape[1:]
+    wp = w + 2 * (kw // 2)
+    return np.zeros((h + kw - 1) * wp + kw - 1, np.float32), np.empty(h * wp, np.float32), wp
+
+
+@numba.njit(**_JIT)
+def _ldcf_pad_channel(level, c, xp, o, wp):  # pragma: no cover - jitted
+    """Channel ``c`` of ``level`` into the zero-padded flat buffer ``xp`` (row length ``wp``, ``o`` zeros round)."""
+    h, w = level.shape[1:]
+    for r in range(h):
+        xp[(o + r) * wp + o:(o + r) * wp + o + w] = level[c, r]
+
+
+@numba.njit(**_JIT)
 def _ldcf_conv_kernel(level, kernels, out, mode, m, src, wts, cnt, border):  # pragma: no cover - jitted
     """conv2(·, K, 'same') of every channel with every bank (``kernels`` (n_filters, C, kw, kw) float32), each
     output plane then column-resampled (imResample's first pass) into ``out`` (n_filters*C, h, wb).
 
-    Per output value, fused terms in the reference's order (source column ascending, then source row
-    descending). The zero-padded channel (row length ``W = w + kw - 1``) is scanned as one flat array, so each
-    pass (five source rows) is one long vectorised loop, whatever the level's width; output (r, s) sits at
-    ``r*W + s`` and the ``kw - 1`` entries past each row's end are never used. Terms outside the level add
-    ``K*0`` (no change to the sum's bits)."""
+    The zero-padded channel (row length ``W = w + kw - 1``) is scanned as one flat array (``_ldcf_accumulate``),
+    whatever the level's width; the ``kw - 1`` entries past each row's end are never used. Terms outside the
+    level add ``K*0`` (no change to the sum's bits)."""
     n_chn, h, w = level.shape
     n_f, _, kw, _ = kernels.shape
-    o = kw // 2
-    wp = w + 2 * o
-    n = h * wp
-    xp = np.zeros((h + 2 * o) * wp + 2 * o, np.float32)
-    acc = np.empty(n, np.float32)
+    xp, acc, wp = _ldcf_buffers(level, kw)
     plane = acc.reshape(1, h, wp)[:, :, :w]
     for c in range(n_chn):
-        for r in range(h):
-            xp[(o + r) * wp + o:(o + r) * wp + o + w] = level[c, r]
+        _ldcf_pad_channel(level, c, xp, kw // 2, wp)
         for f in range(n_f):
-            k = kernels[f, c]
-            acc[:] = 0.0
-            for v in range(kw - 1, -1, -1):
-                u = 0
-                while u + 5 <= kw:
-                    k0, k1, k2, k3, k4 = k[u, v], k[u + 1, v], k[u + 2, v], k[u + 3, v], k[u + 4, v]
-                    b0 = (2 * o - u) * wp + 2 * o - v
-                    s0, s1, s2 = xp[b0:b0 + n], xp[b0 - wp:b0 - wp + n], xp[b0 - 2 * wp:b0 - 2 * wp + n]
-                    s3, s4 = xp[b0 - 3 * wp:b0 - 3 * wp + n], xp[b0 - 4 * wp:b0 - 4 * wp + n]
-                    for i in range(n):
-                        a = _fma32(k0, s0[i], acc[i])
-                        a = _fma32(k1, s1[i], a)
-                        a = _fma32(k2, s2[i], a)
-                        a = _fma32(k3, s3[i], a)
-                        acc[i] = _fma32(k4, s4[i], a)
-                    u += 5
-                while u < kw:
-                    kk = k[u, v]
-                    b0 = (2 * o - u) * wp + 2 * o - v
-                    row = xp[b0:b0 + n]
-                    for i in range(n):
-                        acc[i] = _fma32(kk, row[i], acc[i])
-                    u += 1
+            _ldcf_accumulate(xp, kernels[f, c], acc, wp)
+            _resample_cols_into(plane, out[f * n_chn + c:f * n_chn + c + 1], mode, m, src, wts, cnt, border)
+    return out
+
+
+@numba.njit(**_JIT)
+def _ldcf_full_kernel(level, kernels, out):  # pragma: no cover - jitted
+    """As :func:`_ldcf_conv_kernel` without the resampling: the filtered planes themselves into ``out``
+    (n_filters*C, h, w); 3x3 kernels (pdnav's small LDCF model) in one pass per plane (:func:`_ldcf_rows3`)."""
+    n_chn, h, w = level.shape
+    n_f, _, kw, _ = kernels.shape
+    xp, acc, wp = _ldcf_buffers(level, kw)
+    for c in range(n_chn):
+        _ldcf_pad_channel(level, c, xp, kw // 2, wp)
+        for f in range(n_f):
             j = f * n_chn + c
-            _resample_cols_into(plane, out[j:j + 1], mode, m, src, wts, cnt, border)
+            if kw == 3:
+                _ldcf_rows3(xp, kernels[f, c], out[j], wp)
+                continue
+            _ldcf_accumulate(xp, kernels[f, c], acc, wp)
+            for r in range(h):
+                out[j, r, :] = acc[r * wp:r * wp + w]
     return out
 
 
@@ -645,13 +711,16 @@ def _scratch(n: int) -> np.ndarray:
     return buf[:n]
 
 
-def ldcf_planes(level: np.ndarray, filters: np.ndarray) -> np.ndarray:
+def ldcf_planes(level: np.ndarray, filters: np.ndarray, halve: bool = True) -> np.ndarray:
     """Fast :func:`pdnav_core.acf.ldcf.ldcf_planes`: filtered and column-halved ``(C*n, h, w/2)`` in a reused
-    buffer, then the row pass of imResample into a new array."""
+    buffer, then the row pass of imResample into a new array (``halve`` False: the filtered planes)."""
     from pdnav_core.acf.ldcf import halved_size
 
     kernels = np.ascontiguousarray(np.transpose(filters, (3, 2, 0, 1)), dtype=np.float32)
     n_out, (h, w) = kernels.shape[0] * kernels.shape[1], level.shape[1:]
+    if not halve:
+        return _ldcf_full_kernel(np.ascontiguousarray(level, dtype=np.float32), kernels,
+                                 np.empty((n_out, h, w), np.float32))
     hb, wb = halved_size(h, w)
     cm = _scratch(n_out * h * wb).reshape(n_out, h, wb)
     _ldcf_conv_kernel(np.ascontiguousarray(level, dtype=np.float32), kernels, cm, *_column_plan(w, wb))

@@ -1,5 +1,8 @@
 """LDCF: the decorrelating filters of every pyramid level and the 2x halving after them (spec §C9), numpy reference.
 
+pdnav's own small LDCF model skips the halving: it scans the filtered level at the pyramid's shrink, so that it
+shares the 100-px model's shrink-4 pyramid (``DetectorOptions.ldcf_halve`` False).
+
 acfDetect convolves each level (``C x h x w``) with ``n_filters`` banks of ``w x w`` kernels, one per channel
 (output channel ``j`` = input channel ``j mod C`` with bank ``j div C``), as MATLAB ``conv2(·, K, 'same')``, then
 halves the ``C*n_filters``-channel result with ``imResample(·, 0.5)``. The reference build evaluates the
@@ -63,8 +66,9 @@ def halved_size(h: int, w: int) -> tuple[int, int]:
     return int(matlab_round(0.5 * h)), int(matlab_round(0.5 * w))
 
 
-def ldcf_planes(level: np.ndarray, filters: np.ndarray) -> np.ndarray:
-    """One pyramid level ``(C, h, w)`` -> the ``(C*n, round(h/2), round(w/2))`` float32 array the cascade scans.
+def ldcf_planes(level: np.ndarray, filters: np.ndarray, halve: bool = True) -> np.ndarray:
+    """One pyramid level ``(C, h, w)`` -> the ``(C*n, round(h/2), round(w/2))`` float32 array the cascade scans
+    (``halve`` False: the filtered ``(C*n, h, w)`` itself, for a model scanning at the pyramid's shrink).
 
     ``filters`` is the toolbox's ``opts.filters``, ``w x w x C x n`` (MATLAB index order).
     """
@@ -73,6 +77,8 @@ def ldcf_planes(level: np.ndarray, filters: np.ndarray) -> np.ndarray:
     out = np.empty((n_chn * n_filters, h, w), np.float32)
     for j in range(n_chn * n_filters):
         out[j] = conv2_same_fma(level[j % n_chn], filters[:, :, j % n_chn, j // n_chn])
+    if not halve:
+        return out
     return resample_planes(out, *halved_size(h, w), 1.0)
 
 

@@ -8,7 +8,8 @@ depth`` (toolbox layout: nodes x trees), ``errs, losses`` (per tree), for LDCF m
      "n_features": 5120, "info": {... free-form, e.g. training log summary ...}}
 
 Version 2 added ``opts.pyramid.chns.soft_bin``, ``opts.n_filters`` and the ``filters`` array (and fractional
-``model_ds``/``min_ds``); version-1 files (plain ACF) are read with those at their defaults.
+``model_ds``/``min_ds``); version-1 files (plain ACF) are read with those at their defaults. ``opts.ldcf_halve``
+(False: an LDCF model scanned at the pyramid's shrink, pdnav's own) is read as True (the toolbox) where absent.
 :func:`load_model` validates everything (format tag, version, array presence, dtypes and shapes, feature indices
 in range, the tree layout, the filters) and raises :class:`~pdnav_core.errors.ModelFormatError` naming the problem.
 """

@@ -71,11 +71,13 @@ class DetectorOptions:
     casc_thr: float = -1.0  # soft-cascade rejection threshold (a window is dropped once its score <= casc_thr)
     casc_cal: float = 0.005  # constant added to all tree outputs at training time (already in the model's hs)
     n_filters: int = 0  # LDCF filter banks (opts.filters is w x w x channels x n_filters); 0 = plain ACF
+    ldcf_halve: bool = True  # LDCF: halve the filtered level (the toolbox); False = scan it at the pyramid's shrink
 
     @property
     def cascade_shrink(self) -> int:
-        """Cell size of what the cascade scans: shrink, doubled by LDCF's halving after the filters (§C2)."""
-        return self.pyramid.chns.shrink * (2 if self.n_filters else 1)
+        """Cell size of what the cascade scans: shrink, doubled by LDCF's halving after the filters (§C2) unless
+        the model scans the filtered level at the pyramid's own shrink (``ldcf_halve`` False)."""
+        return self.pyramid.chns.shrink * (2 if self.n_filters and self.ldcf_halve else 1)
 
     @property
     def cascade_channels(self) -> int:
@@ -123,6 +125,8 @@ class DetectorOptions:
             problems.append(f"soft_bin {c.soft_bin} (only 0 and 1 are implemented)")
         if self.n_filters < 0:
             problems.append(f"n_filters {self.n_filters} < 0")
+        if not isinstance(self.ldcf_halve, bool):
+            problems.append(f"ldcf_halve must be true or false, got {self.ldcf_halve!r}")
         cs = self.cascade_shrink
         if self.stride % cs:
             problems.append(f"stride {self.stride} is not a multiple of the cascade's shrink {cs}")

@@ -7,8 +7,10 @@ where the big one cannot see the person: scales above ``small_h / large_h`` (0.5
 over the first octave (the pyramid is computed once), where upsampling by 2 (``nOctUp = 1``) computes channels
 of a 4x larger image and scans 4x the windows. Windows of both models go through one NMS.
 
-Small people are scored by their own model: both models are trained with the same recipe and their scores
-are used as they are (no calibration between them).
+The small model may be LDCF scanned at the pyramid's shrink (``ldcf_halve`` False, as the shipped one): its
+decorrelating filters then run on the first octave's levels only, before its cascade. Small people are scored
+by their own model; a score offset baked into the small model (:mod:`pdnav_core.acf.calibrate`, fitted on the
+INRIA training scenes) puts its scores on the large model's scale.
 """
 
 from __future__ import annotations
@@ -28,7 +30,8 @@ from pdnav_core.errors import ModelFormatError
 
 def check_pair(large: AcfModel, small: AcfModel) -> None:
     """Raise ModelFormatError unless ``small`` can scan ``large``'s pyramid: same channels, pyramid smoothing and
-    approximation, plain ACF (no LDCF filters), and a smaller object."""
+    approximation, a plain ACF large model, a small model that is plain ACF or LDCF scanned at the pyramid's
+    shrink (``ldcf_halve`` False: its filters run on the levels it scans), and a smaller object."""
     lo, so = large.opts, small.opts
     lp, sp = lo.pyramid, so.pyramid
     problems = []
@@ -36,8 +39,10 @@ def check_pair(large: AcfModel, small: AcfModel) -> None:
         problems.append(f"channels differ ({lp.chns} vs {sp.chns})")
     if (lp.smooth, lp.lambdas, lp.n_per_oct, lp.n_approx) != (sp.smooth, sp.lambdas, sp.n_per_oct, sp.n_approx):
         problems.append("pyramid smoothing, lambdas, n_per_oct or n_approx differ")
-    if lo.n_filters or so.n_filters:
-        problems.append("LDCF models cannot share a pyramid here")
+    if lo.n_filters:
+        problems.append("the large model must be plain ACF (its levels are scanned unfiltered)")
+    if so.n_filters and so.ldcf_halve:
+        problems.append("an LDCF small model must scan at the pyramid's shrink (trained with --no-ldcf-halve)")
     if not so.model_ds[0] < lo.model_ds[0]:
         problems.append(f"the small model's object height {so.model_ds[0]} is not below {lo.model_ds[0]}")
     if lo.stride != so.stride:

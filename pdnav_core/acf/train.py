@@ -26,7 +26,8 @@ Channel and tree options beyond the INRIA defaults (those of the toolbox's Calte
 ``color_smooth`` 0, deeper trees (``tree.max_depth``) with real AdaBoost (``discrete=False``), and LDCF
 (``ldcf=(width, count)``): at stage 0 the filters are learned from the positives' channels as the toolbox's
 ``chnsCorrelation`` does (LDCF paper: the top eigenvectors of each channel's local covariance,
-:func:`pdnav_core.acf.ldcf.decorrelation_filters`). The pyramid pad follows acfTrain's rule
+:func:`pdnav_core.acf.ldcf.decorrelation_filters`); ``ldcf_halve=False`` keeps the filtered channels at the
+shrink (no halving), so that a shrink-4 LDCF model scans the pyramid of a plain shrink-4 model (the pair). The pyramid pad follows acfTrain's rule
 ``ceil((modelDsPad - modelDs)/shrink/2)*shrink`` ([16 12] for shrink 4, [14 12] for shrink 2); the lambdas stay
 the INRIA model's (acfTrain would fit them with chnsScaling when left empty).
 
@@ -84,6 +85,7 @@ class TrainConfig:
     color_smooth: float = 1.0  # pColor.smooth: convTri radius on the LUV image before the gradients (Caltech: 0)
     discrete: bool = True  # discrete AdaBoost (toolbox default); False = real AdaBoost (Caltech models)
     ldcf: tuple[int, int] | None = None  # LDCF filters (width, count) learned at stage 0, e.g. (5, 4); None = ACF
+    ldcf_halve: bool = True  # LDCF: halve the filtered channels (toolbox, shrink 2); False = keep the shrink (4)
     tree: TreeParams = field(default_factory=TreeParams)  # tree options (max_depth 2; Caltech models: 5)
     model_ds: tuple[float, float] = W.MODEL_DS  # object size (h, w) in the window; small model: (50, 20.5)
     model_ds_pad: tuple[int, int] = (128, 64)  # scanned window (h, w); small model: (64, 32)
@@ -116,9 +118,10 @@ class TrainConfig:
             width, count = self.ldcf
             if width < 1 or width % 2 == 0 or count < 1:
                 raise ConfigError(f"ldcf must be (odd width >= 1, count >= 1), got {self.ldcf}")
-            if self.shrink != 2:
+            if self.ldcf_halve and self.shrink != 2:
                 raise ConfigError("ldcf needs shrink 2 (the halving after the filters doubles the cascade's cell "
-                                  "to 4 px, and the stride of 4 px must be a whole number of cells)")
+                                  "to 4 px, and the stride of 4 px must be a whole number of cells), or no halving "
+                                  "(ldcf_halve False: the filtered channels scanned at the shrink)")
 
     def detector_options(self) -> DetectorOptions:
         """The detection options the trained model is saved with (toolbox option completion, spec §14.1)."""
@@ -129,8 +132,8 @@ class TrainConfig:
         pyramid = PyramidOptions(chns=chns, pad=pad, n_oct_up=self.n_oct_up,
                                  min_ds=tuple(float(v) for v in self.model_ds))
         return DetectorOptions(pyramid=pyramid, casc_thr=self.casc_thr, casc_cal=self.casc_cal,
-                               n_filters=self.ldcf[1] if self.ldcf else 0, model_ds=tuple(float(v) for v in self.model_ds),
-                               model_ds_pad=tuple(self.model_ds_pad))
+                               n_filters=self.ldcf[1] if self.ldcf else 0, ldcf_halve=self.ldcf_halve,
+                               model_ds=tuple(float(v) for v in self.model_ds), model_ds_pad=tuple(self.model_ds_pad))
 
     @property
     def window_hw(self) -> tuple[int, int]:
@@ -165,11 +168,13 @@ def _progress(total: int, desc: str):
 def window_channels(wins: np.ndarray, opts: DetectorOptions = DetectorOptions(),
                     filters: np.ndarray | None = None) -> np.ndarray:
     """N x 192 x 128 x 3 uint8 windows -> ``(N, C, rows, cols)`` float32 channels of the scanned window
-    (``chnsCompute1``: channels, convTri, LDCF filters and halving if ``filters``, centre crop)."""
+    (``chnsCompute1``: channels, convTri, LDCF filters and halving (if ``opts.ldcf_halve``) if ``filters``, centre
+    crop)."""
     from pdnav_core.acf import fast
     from pdnav_core.acf.color import input_nrm
 
-    shrink = opts.pyramid.chns.shrink * (2 if filters is not None else 1)
+    halve = filters is not None and opts.ldcf_halve
+    shrink = opts.pyramid.chns.shrink * (2 if halve else 1)
     rows, cols = opts.model_ds_pad[0] // shrink, opts.model_ds_pad[1] // shrink
     n_chn = opts.pyramid.chns.n_channels * (filters.shape[3] if filters is not None else 1)
     out = np.empty((wins.shape[0], n_chn, rows, cols), dtype=np.float32)
@@ -177,7 +182,7 @@ def window_channels(wins: np.ndarray, opts: DetectorOptions = DetectorOptions(),
         planes = fast.chns_compute_planes(fast.rgb_to_luv_planes(wins[i], input_nrm(wins.dtype)), opts.pyramid.chns)
         planes = fast.conv_tri_planes(planes, opts.pyramid.smooth)
         if filters is not None:
-            planes = fast.ldcf_planes(planes, filters)
+            planes = fast.ldcf_planes(planes, filters, halve)
         h, w = planes.shape[1:]
         r0, c0 = (h - rows) // 2, (w - cols) // 2
         out[i] = planes[:, r0:r0 + rows, c0:c0 + cols]
