@@ -12,7 +12,7 @@ import pytest
 
 from pdnav_core.bench.social import (
     BODY_A, BODY_B, SCENES, SPAWN_CLEAR_M, Crowd, Perception, Scene, TrackerNoise, aggregate, bench_social, body_force,
-    head_on_passes, make_scene, run_episode, wilson,
+    head_on_passes, make_scene, run_episode, wall_force, wilson,
 )
 from pdnav_core.errors import ConfigError
 
@@ -68,6 +68,37 @@ def test_body_force_pushes_bodies_apart_and_respects_who_feels_whom():
     assert f[0] == pytest.approx([0.0, 0.0]) and f[1] == pytest.approx([BODY_A, 0.0])
     same = body_force(np.zeros((2, 2)), radii[:2], feels[:2, :2])
     assert np.isfinite(same).all() and not same.any()  # coincident centres: no direction, no force
+
+
+def test_wall_force_is_bit_identical_to_pysocialforces():
+    """The batched wall force equals pysocialforce's ObstacleForce exactly (not approximately: the bench's
+    trajectories must not change) for agents anywhere in every scene type: against walls, on a wall sample point,
+    around the 3.35 m cut-off and far away (the parked position of walkers who left)."""
+    rng = np.random.default_rng(11)
+    checked = 0
+    for kind in SCENES:
+        crowd = Crowd(make_scene(kind, rng), 0.1)
+        lib = crowd.sim.forces[crowd.wall_index]
+        st = crowd.sim.peds.state
+        n, pts = len(st), crowd.wall_points
+        cut = crowd.wall_params[0] + crowd.wall_params[1]  # agent radius + threshold
+        for trial in range(40):
+            w = pts[rng.integers(len(pts), size=n)]
+            offset = rng.normal(size=(n, 2))
+            offset /= np.linalg.norm(offset, axis=1, keepdims=True)
+            if trial % 4 == 0:
+                st[:, :2] = rng.uniform((0, 0), crowd.scene.size, size=(n, 2))
+            elif trial % 4 == 1:
+                st[:, :2] = w + offset * rng.uniform(0.0, 1.0, size=(n, 1))
+            elif trial % 4 == 2:
+                st[:, :2] = w + offset * (cut + rng.uniform(-1e-6, 1e-6, size=(n, 1)))
+            else:
+                st[:, :2] = w
+                st[-1, :2] = 1e4
+            fast = wall_force(crowd.sim.peds.pos(), pts, *crowd.wall_params)
+            np.testing.assert_array_equal(fast, lib.get_force())
+            checked += int((fast != 0).any(axis=1).sum())
+    assert checked > 1000  # most agents were in some wall's range
 
 
 def test_walkers_keep_their_bodies_apart():

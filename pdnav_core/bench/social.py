@@ -305,6 +305,33 @@ def body_force(pos: np.ndarray, radii: np.ndarray, feels: np.ndarray) -> np.ndar
     return (mag[:, :, None] * diff).sum(axis=1)
 
 
+def wall_force(pos: np.ndarray, points: np.ndarray, radius: float, threshold: float, sigma: float,
+               factor: float) -> np.ndarray:
+    """(n, 2) wall forces of pysocialforce's ``ObstacleForce`` computed for all agents at once, bit-identical to
+    its per-agent loop: ``factor * sum_w e_aw exp(-d_aw / sigma)`` over the wall sample points ``w`` whose clearance
+    ``d_aw = |p_a - w| - radius`` is below ``threshold`` (e_aw: unit vector from w to p_a).
+
+    Why: the library's loop normalises every agent-to-point vector (one numba call per agent); here a squared
+    distance drops the points clearly out of range first (a relative margin of 1e-9 keeps every point the
+    library's test could accept), and the rest go through the library's own ``normalize``, ``np.exp`` and an
+    in-order sum per agent (``np.bincount``, sequential like the library's ``np.sum(axis=0)``)."""
+    n = len(pos)
+    if not len(points):
+        return np.zeros((n, 2))
+    stateutils = _import_pysocialforce().utils.stateutils
+    diff = pos[:, None, :] - points[None, :, :]  # (n, m, 2) p_a - w
+    cut = (threshold + radius) * (1.0 + 1e-9)
+    near = diff[..., 0] ** 2 + diff[..., 1] ** 2 < cut * cut
+    agent = np.nonzero(near)[0]
+    directions, dist = stateutils.normalize(np.ascontiguousarray(diff[near]))
+    dist = dist - radius
+    keep = dist < threshold
+    directions = directions[keep] * np.exp(-dist[keep].reshape(-1, 1) / sigma)
+    agent = agent[keep]
+    force = np.stack([np.bincount(agent, directions[:, 0], n), np.bincount(agent, directions[:, 1], n)], axis=1)
+    return force * factor
+
+
 class Crowd:
     """The pedestrians of a scene, stepped by pysocialforce with the robot as the last agent.
 
@@ -333,6 +360,11 @@ class Crowd:
             self.alone = psf.Simulator(peds.copy(), groups=scene.groups, obstacles=None)
             self.alone.peds.step_width = dt
         self.social_index = next(i for i, f in enumerate(self.sim.forces) if type(f) is psf.forces.SocialForce)
+        self.wall_index = next(i for i, f in enumerate(self.sim.forces) if type(f) is psf.forces.ObstacleForce)
+        walls = self.sim.forces[self.wall_index]
+        self.wall_points = np.vstack(self.sim.get_obstacles()) if self.sim.get_obstacles() else np.zeros((0, 2))
+        self.wall_params = (self.sim.peds.agent_radius, walls.config("threshold", 0.2) + self.sim.peds.agent_radius,
+                            walls.config("sigma", 0.2), walls.factor)
 
     def positions(self) -> np.ndarray:
         """(n, 4) x, y, vx, vy of the pedestrians now."""
@@ -352,7 +384,8 @@ class Crowd:
                 st[i, 4:6] = route[k + 1]
         with np.errstate(divide="ignore", invalid="ignore"):  # the library divides by zero speeds, then masks
             self.sim.peds.state = st
-            parts = [f.get_force() for f in self.sim.forces]
+            parts = [wall_force(self.sim.peds.pos(), self.wall_points, *self.wall_params) if i == self.wall_index
+                     else f.get_force() for i, f in enumerate(self.sim.forces)]
             force = sum(parts)
             if self.alone is not None:  # only the social force differs without the robot (it is in no group)
                 self.alone.peds.state = st[: self.n].copy()
