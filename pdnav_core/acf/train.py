@@ -17,9 +17,9 @@ positives come from the INRIA 96x160 crops (geometry in ``windows.py``).
 
 All randomness comes from one ``numpy.random.Generator(PCG64(seed))``: the same seed and data give the
 identical model. Features per window follow §14.3 (the toolbox's ``chnsCompute1``): ``chnsCompute`` on the
-192 x 128 window, ``convTri(., 1)``, for LDCF the filters and the 2x halving (as in detection), then a centre
-crop to the scanned window (``modelDsPad`` / the cascade's shrink: 32 x 16 cells for shrink 4 or for LDCF,
-64 x 32 for shrink 2), flattened in the detector's feature order.
+192 x 128 window, ``convTri(., 1)``, for LDCF the filters and (unless ``ldcf_halve`` is False) the 2x halving,
+as in detection, then a centre crop to the scanned window (``modelDsPad`` / the cascade's shrink: 32 x 16 cells
+for shrink 4 or for halved LDCF, 64 x 32 for shrink 2), flattened in the detector's feature order.
 
 Channel and tree options beyond the INRIA defaults (those of the toolbox's Caltech models, ACF_SPEC_CALTECH §C1.2):
 ``shrink`` 2 (the windows stay 192 x 128: ``modelDsBig`` is the same for shrink 2 and 4), ``soft_bin`` 1,
