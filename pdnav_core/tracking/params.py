@@ -94,9 +94,10 @@ class WorldTrackerParams(TrackerParams):
     """Per-box cue selection by the track (``foot`` measurement): a detection associated with a track whose feet,
     at the row the track's floor position projects to, lie inside another box of the frame reaching at least this
     much lower (px; a nearer person) updates only the track's bearing, not its range (``kalman.bearing_update``):
-    a hidden foot row is a guess. The row is the track's, not the box's, which the occlusion corrupts. None: off
-    (the default: a person hidden longer than ``max_position_std`` allows in range is deleted, which a camera
-    looking down on crossing people meets; the MOT world preset turns it on, ``presets.MOT_HIDDEN_FEET_PX``)."""
+    a hidden foot row is a guess. The row is the track's, not the box's, which the occlusion corrupts. None: off,
+    the default (measured on one MOT sequence only, so the live tracker keeps its behaviour; while it holds, a
+    hidden person's range comes from the prediction alone, and ``max_position_std`` ends a track hidden too long);
+    the MOT world preset turns it on (``presets.MOT_HIDDEN_FEET_PX``)."""
     hidden_feet_sigma: float = 1.0
     """... and whose bottom lies more than this many foot-row standard deviations (``FloorNoise``: pixel noise and
     ``height_frac`` of the box height) below the track's row: a hidden foot row that agrees with the track, or lies

@@ -25,6 +25,7 @@ from collections import Counter
 from dataclasses import dataclass
 from typing import Sequence
 
+import numba
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
@@ -158,16 +159,9 @@ class _FloorTrackSet(TrackSet):
         if px is None or view is None or len(view.occluders) < 2:
             return np.zeros(len(det), dtype=bool)
         v = floor_to_image(view.camera, view.world_from_cam, x[:, :2])[0][:, 1]
-        own = view.boxes[det]
-        half = 0.5 * self.wp.feet_span * own[:, 2]
-        mid = own[:, 0] + 0.5 * own[:, 2]
-        ox, oy, ow, oh = view.occluders[:, :4].T
-        covered = ((mid + half)[:, None] >= ox[None]) & ((mid - half)[:, None] <= (ox + ow)[None])
-        hidden = covered & (v[:, None] > oy[None]) & ((oy + oh)[None] >= v[:, None] + px)
-        hidden[np.arange(len(det)), view.own[det]] = False
-        row_std = np.sqrt(view.noise.pixel_sigma**2 + (view.noise.height_frac * own[:, 3]) ** 2)
-        low = own[:, 1] + own[:, 3] > v + self.wp.hidden_feet_sigma * row_std
-        return hidden.any(axis=1) & low
+        return _hidden_feet_kernel(view.boxes[det, :4], view.own[det], view.occluders[:, :4], v, float(px),
+                                   self.wp.feet_span, self.wp.hidden_feet_sigma, view.noise.pixel_sigma,
+                                   view.noise.height_frac)
 
     def new_filter(self, j: int, z: np.ndarray, r: np.ndarray) -> KalmanFilter:
         """At rest; with the height state, the box's (x, y, H) under the height prior."""
@@ -192,6 +186,26 @@ class _FloorTrackSet(TrackSet):
     def _store(tracks: list[TrackState], x: np.ndarray, p: np.ndarray) -> None:
         for t, xt, pt in zip(tracks, x, p):
             t.kf.x, t.kf.P = xt, pt
+
+
+@numba.njit(cache=True)
+def _hidden_feet_kernel(own: np.ndarray, own_row: np.ndarray, occluders: np.ndarray, v: np.ndarray, px: float,
+                        span: float, sigmas: float, pixel_sigma: float, height_frac: float) -> np.ndarray:
+    """``_FloorTrackSet._feet_hidden`` per pair: box ``own[i]`` (x, y, w, h; row ``own_row[i]`` of ``occluders``)
+    seen by a track whose feet project to row ``v[i]``."""
+    out = np.zeros(len(own), dtype=np.bool_)
+    for i in range(len(own)):
+        x, y, w, h = own[i, 0], own[i, 1], own[i, 2], own[i, 3]
+        row_std = np.sqrt(pixel_sigma**2 + (height_frac * h) ** 2)
+        if not y + h > v[i] + sigmas * row_std:
+            continue
+        lo, hi = x + 0.5 * w * (1.0 - span), x + 0.5 * w * (1.0 + span)
+        for k in range(len(occluders)):
+            ox, oy, ow, oh = occluders[k, 0], occluders[k, 1], occluders[k, 2], occluders[k, 3]
+            if k != own_row[i] and hi >= ox and lo <= ox + ow and v[i] > oy and oy + oh >= v[i] + px:
+                out[i] = True
+                break
+    return out
 
 
 _HEIGHT_SLOTS = np.array([0, 1, 4])
