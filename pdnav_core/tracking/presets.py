@@ -18,8 +18,9 @@ born. The ``foot`` measurement is kept: that camera is at head height, where the
 With the foot refinement (``pdnav track``'s default; ``refined_floor_noise``) the foot rows are better and the
 chosen noise is smaller (2% of the box height), chosen on TUD-Stadtmitte by ``scripts/foot_refine_study.py``
 (``results/foot_refine_study.json``), where ``accel_std`` 0.5 gave a better MOTA but missed the IDF1 target; the
-association gate then by ``scripts/world_preset_sweep.py`` (``MOT_WORLD_GATE``). The bottom convention
-``MOT_FOOT_CONVENTION`` was measured on TUD-Campus.
+association gate then by ``scripts/world_preset_sweep.py`` (``MOT_WORLD_GATE``), and the hidden-feet rule
+(``MOT_HIDDEN_FEET_PX``, bearing-only updates of tracks whose feet a nearer person hides) by
+``scripts/world_hidden_feet_sweep.py``. The bottom convention ``MOT_FOOT_CONVENTION`` was measured on TUD-Campus.
 """
 
 from __future__ import annotations
