@@ -11,9 +11,9 @@ scene without the robot. Pedestrians walk through a list of waypoints (the next 
 the scene at the last one (they would otherwise stand there, e.g. on the robot's goal at a corridor's end).
 
 Bodies: pysocialforce's pedestrians are points (its social force acts on centre distances and nothing keeps
-bodies apart; only its wall force subtracts an agent radius), so two walkers passing head-on came within 0.1 m
-of each other's centres and a yielding walker stepped round a standing robot at 0.41 m, inside the 0.55 m of
-contact. Each agent therefore has a disc, :data:`PERSON_RADIUS` for pedestrians and the planner's
+bodies apart; only its wall force subtracts an agent radius), so walkers passing head-on overlapped and a
+yielding walker stepped round a standing robot closer than contact (the figures are in the README, *Human-aware
+planning*). Each agent therefore has a disc, :data:`PERSON_RADIUS` for pedestrians and the planner's
 ``robot_radius`` for the robot (the radii the collision metric uses), and every pedestrian also feels the body
 repulsion of the social-force model of Helbing, Farkas & Vicsek (2000, "Simulating dynamical features of escape
 panic", Nature 407),
