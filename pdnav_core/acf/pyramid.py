@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Iterator
+from typing import Callable, Iterator
 
 import numpy as np
 
@@ -119,13 +119,14 @@ def pyramid_plan(h: int, w: int, opts: PyramidOptions) -> PyramidPlan:
     return PyramidPlan(scales, scaleshw, tuple(int(i) for i in is_r), tuple(sizes), tuple(approx), tuple(per_chan))
 
 
-def _kernels(fast: bool):
-    """(resample, conv_tri, chns_compute) of the numba path or of the numpy reference."""
+def _kernels(fast: bool) -> tuple[Callable[..., np.ndarray], Callable[..., np.ndarray]]:
+    """(resample, chns_compute) of the numba path or of the numpy reference (:func:`finish_level` picks its
+    own smoothing and padding)."""
     if fast:
         from pdnav_core.acf import fast as kernels
 
-        return kernels.resample_planes, kernels.conv_tri_planes, kernels.chns_compute_planes
-    return resample_planes, conv_tri_planes, chns_compute_planes
+        return kernels.resample_planes, kernels.chns_compute_planes
+    return resample_planes, chns_compute_planes
 
 
 def real_inputs(luv: np.ndarray, plan: PyramidPlan, opts: PyramidOptions, fast: bool = True) -> Iterator[np.ndarray]:
@@ -147,7 +148,7 @@ def level_group(img: np.ndarray, k: int, plan: PyramidPlan, opts: PyramidOptions
     """The final (smoothed, padded) levels of the ``k``-th computed scale, from its input ``img``
     (:func:`real_inputs`), and of every scale approximated from it, by level index. Groups are independent, so
     they can be computed in any order or in parallel."""
-    resample, _, compute = _kernels(fast)
+    resample, compute = _kernels(fast)
     src_i = plan.real[k]
     data = {src_i: compute(img, opts.chns)}
     for (i, s, h1, w1, ratios), per_chan in zip(plan.approx, plan.per_channel_ratios):
