@@ -32,8 +32,9 @@ def track_world_sequence(frames: Iterable[tuple[int, np.ndarray]], calibrations:
                          params: WorldTrackerParams, fps: float, coast: int,
                          foot_refined: bool = False) -> WorldResults:
     """Track ``(frame, boxes (n, 5))`` pairs (1-based frames, stamps ``frame / fps``) seen by ``camera``; report the
-    confirmed tracks, including those missed for up to ``coast`` frames (their predicted position) while it lies in
-    the image.
+    confirmed tracks, including those missed for up to ``coast`` frames (at their predicted position), while their
+    floor position lies in the image; in the first ``confirm_hits`` frames, when none can be confirmed yet, the
+    tracks detected in that frame (as SORT).
     ``foot_refined``: the boxes' bottoms were refined (``WorldTracker.add_detections``)."""
     tracker = WorldTracker(calibrations, params)
     rows: list[tuple] = []
