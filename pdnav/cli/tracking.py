@@ -119,9 +119,8 @@ def _detections(args: argparse.Namespace):
     import numpy as np
 
     from pdnav_core.io.frames import open_source
-    from pdnav_core.tracking.presets import MOT_FOOT_CONVENTION
-
     from pdnav_core.tracking.foot_refine import foot_refiner_of
+    from pdnav_core.tracking.presets import MOT_FOOT_CONVENTION
 
     refiner = None if args.image_plane else foot_refiner_of(args.foot_model)
     if args.det:
