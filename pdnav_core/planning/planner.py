@@ -174,8 +174,10 @@ class HumanAwarePlanner:
         core = sp.body_radius + self.params.robot_radius
         reach = sp.robot_speed * sp.lethal_horizon_s + core if sp.lethal_horizon_s > 0 else math.inf
         coarse.fill(0.0)
-        way = np.subtract(goal_xy, start_xy) if sp.overtake_on_right and start_xy and goal_xy else np.zeros(2)
-        along = [(q.vx * way[0] + q.vy * way[1]) / max(float(np.hypot(*way)), 1e-9) for q in people]
+        directed = sp.overtake_on_right and start_xy is not None and goal_xy is not None
+        way = np.subtract(goal_xy, start_xy) if directed else np.zeros(2)
+        way_len = max(float(np.hypot(*way)), 1e-9)
+        along = [(q.vx * way[0] + q.vy * way[1]) / way_len for q in people]
         oncoming = any(a < -sp.standing_speed for a in along)  # overtaking on the right only into traffic
         for person, a in zip(people, along):
             same_way = oncoming and a > sp.standing_speed
