@@ -124,7 +124,7 @@ def _bench(args: argparse.Namespace) -> int:
                          "wait_p50_ms": {k: round(v["p50_ms"], 2) for k, v in summary.get("waits", {}).items()}}
         if "foxglove_client" in summary:
             results[name]["foxglove_messages"] = sum(summary["foxglove_client"]["messages"].values())
-        if observer in ("viewer", "foxglove"):  # the observer's own CPU time (its stats counter cpu_ms) over the run's wall time
+        if observer in ("viewer", "foxglove"):  # the observer's own CPU time (its counter cpu_ms) over the wall time
             cpu_ms = summary["services"].get(f"{observer}/{observer}", {}).get("counters", {}).get("cpu_ms", 0)
             results[name][f"{observer}_cpu_pct"] = round(100 * cpu_ms / 1e3 / wall, 1)
     line = {"bench": "pipeline", "input": Path(source).name, "duration_s": args.duration, **results}

@@ -27,9 +27,10 @@ Channel and tree options beyond the INRIA defaults (those of the toolbox's Calte
 (``ldcf=(width, count)``): at stage 0 the filters are learned from the positives' channels as the toolbox's
 ``chnsCorrelation`` does (LDCF paper: the top eigenvectors of each channel's local covariance,
 :func:`pdnav_core.acf.ldcf.decorrelation_filters`); ``ldcf_halve=False`` keeps the filtered channels at the
-shrink (no halving), so that a shrink-4 LDCF model scans the pyramid of a plain shrink-4 model (the pair). The pyramid pad follows acfTrain's rule
-``ceil((modelDsPad - modelDs)/shrink/2)*shrink`` ([16 12] for shrink 4, [14 12] for shrink 2); the lambdas stay
-the INRIA model's (acfTrain would fit them with chnsScaling when left empty).
+shrink (no halving), so that a shrink-4 LDCF model scans the pyramid of a plain shrink-4 model (the pair). The
+pyramid pad follows acfTrain's rule ``ceil((modelDsPad - modelDs)/shrink/2)*shrink`` ([16 12] for shrink 4,
+[14 12] for shrink 2); the lambdas stay the INRIA model's (acfTrain would fit them with chnsScaling when left
+empty).
 
 Window geometry: ``model_ds`` / ``model_ds_pad`` default to the INRIA model's 100 x 41 in 128 x 64; the small
 model of the default detector (:mod:`pdnav_core.acf.pair`) is the toolbox Caltech geometry 50 x 20.5 in 64 x 32,

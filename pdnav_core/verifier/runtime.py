@@ -46,8 +46,9 @@ def weights_digest(net: VerifierNet) -> str:
 def int8_is_fast(cpuinfo: Path = Path("/proc/cpuinfo")) -> bool:
     """Whether ONNX Runtime's int8 kernels beat the float graph here for an export with 8-bit weights: on x86 only
     with VNNI dot products (``avx512_vnni`` or ``avx_vnni``). Without VNNI, MLAS's fast u8s8 path saturates 16-bit
-    sums of 8-bit weights, and the exact mode that :class:`OnnxRunner` turns on is not faster than TorchScript (``pdnav bench verifier --backend``
-    compares them). Other architectures (Arm dot-product kernels) count as fast."""
+    sums of 8-bit weights, and the exact mode that :class:`OnnxRunner` turns on is not faster than TorchScript
+    (``pdnav bench verifier --backend`` compares them). Other architectures (Arm dot-product kernels) count as
+    fast."""
     if platform.machine().lower() not in ("x86_64", "amd64", "i386", "i686"):
         return True
     try:
