@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from pdnav.cli.acf_train import NEG_DIR, POS_DIR, SCENE_DIR
+from pdnav.cli.config_args import comma_numbers
 from pdnav.cli.options import ACF_MODEL_HELP, add_acf_model, add_verifier_model, shared_default
 
 log = logging.getLogger("pdnav.verifier")
@@ -141,13 +142,10 @@ def register(groups: dict[str, argparse._SubParsersAction]) -> None:
 
 def _context(text: str) -> tuple[float, float]:
     """``--crop-context H,W``: two positive factors."""
-    try:
-        h, w = (float(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected H,W (two numbers), got {text!r}") from None
-    if not (h > 0 and w > 0):
-        raise argparse.ArgumentTypeError(f"crop context factors must be positive, got {text!r}")
-    return h, w
+    values = comma_numbers(text)
+    if len(values) != 2 or not (values[0] > 0 and values[1] > 0):
+        raise argparse.ArgumentTypeError(f"expected H,W (two positive factors), got {text!r}")
+    return values[0], values[1]
 
 
 def cmd_train(args: argparse.Namespace) -> int:
