@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -19,6 +20,9 @@ from pdnav_core.acf.pyramid import Pyramid, chns_pyramid_luv
 from pdnav_core.acf.scan import Scan, scan_windows, thread_pool
 from pdnav_core.errors import DataNotFoundError, InputError
 from pdnav_core.paths import MODELS_DIR
+
+if TYPE_CHECKING:
+    from pdnav_core.acf.pair import AcfPairDetector
 
 DEFAULT_MODEL = MODELS_DIR / "acf_default.npz"  # the 100-px model (the default detector's large model)
 SMALL_MODEL = MODELS_DIR / "acf_small.npz"  # the 50-px model of the default detector
@@ -137,7 +141,8 @@ def load_model_any(spec: str | Path = "default") -> AcfModel:
                      f".mat (toolbox) file, or LARGE.npz+SMALL.npz (a pair)")
 
 
-def load_detector(spec: str | Path = "default", fast: bool = True, threads: int = 1):
+def load_detector(spec: str | Path = "default", fast: bool = True,
+                  threads: int = 1) -> AcfDetector | AcfPairDetector:
     """The detector of a model spec: ``"default"`` (the 100-px and 50-px pair, :mod:`pdnav_core.acf.pair`: people
     from 50 px), ``"large"`` (the 100-px model alone, finds people from 100 px), ``"upsampled"`` (the 100-px model with one
     upsampled octave, from 50 px at ~4x the time), ``"small"`` (the 50-px model alone, every scale),
