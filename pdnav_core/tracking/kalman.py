@@ -96,6 +96,7 @@ def _bearing_terms(x: np.ndarray, z: np.ndarray, r: np.ndarray,
 
 
 def _wrap(angle: np.ndarray) -> np.ndarray:
+    """Angles (rad) wrapped to (-π, π], so that a bearing innovation across ±π is the short way round."""
     return np.angle(np.exp(1j * angle))
 
 
