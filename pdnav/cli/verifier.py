@@ -154,6 +154,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from pdnav_core.verifier.network import NetConfig, save_checkpoint
+    from pdnav_core.verifier.scene_set import detector_sha256
     from pdnav_core.verifier.train import TrainConfig, evaluate, train_verifier
 
     torch.set_num_threads(args.threads)
@@ -191,6 +192,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     if not args.no_fusion:
         meta["fusion"] = _fit_fusion(args, net, onnx_file, data.manifest, neg_dir)
         meta["paper_threshold"] = _paper_threshold(args)
+        meta["fusion_acf_sha256"] = detector_sha256(args.acf_model)
     meta["default_mode"] = args.default_mode if meta.get("fusion") else "paper"
     save_checkpoint(save, net, meta)
     record = dict(meta)
@@ -284,6 +286,7 @@ def _paper_threshold(args: argparse.Namespace) -> dict[str, Any]:
 def _refit_fusion(args: argparse.Namespace) -> int:
     from pdnav_core.verifier.dataset import load_cached
     from pdnav_core.verifier.network import load_checkpoint, save_checkpoint
+    from pdnav_core.verifier.scene_set import detector_sha256
 
     src = Path(args.refit_fusion)
     net, meta = load_checkpoint(src)
@@ -294,11 +297,13 @@ def _refit_fusion(args: argparse.Namespace) -> int:
     meta["fusion"] = _fit_fusion(args, net, onnx_file, data.manifest, neg_dir)
     meta["paper_threshold"] = _paper_threshold(args)
     meta["fusion_acf_model"] = str(args.acf_model)
+    meta["fusion_acf_sha256"] = detector_sha256(args.acf_model)
     meta["default_mode"] = args.default_mode
     save_checkpoint(save, net, meta)
     src_log = _log_path(src)
     record = json.loads(src_log.read_text()) if src_log.is_file() else {}
-    record.update(fusion=meta["fusion"], paper_threshold=meta["paper_threshold"], fusion_acf_model=meta["fusion_acf_model"], default_mode=args.default_mode,
+    record.update(fusion=meta["fusion"], paper_threshold=meta["paper_threshold"], fusion_acf_model=meta["fusion_acf_model"],
+                  fusion_acf_sha256=meta["fusion_acf_sha256"], default_mode=args.default_mode,
                   weights=str(save), int8=str(onnx_file), refit_command=" ".join(["pdnav"] + sys.argv[1:]))
     _log_path(save).write_text(json.dumps(record, indent=2, default=str))
     print(json.dumps({"weights": str(save), "fusion": meta["fusion"]}))
