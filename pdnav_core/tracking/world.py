@@ -62,29 +62,11 @@ class _Measurement:
     info: np.ndarray | None = None
     info_vector: np.ndarray | None = None
     occluders: np.ndarray | None = None
-    """(n, 5) every valid box of the frame, and ``own`` (D,) the row of each of ``boxes`` in it (``_View``)."""
+    """(n, 5) every valid box of the frame (also those giving no floor point: they still hide people), and
+    ``own`` (D,) the row of each of ``boxes`` in it (the hidden-feet rule, ``_FloorTrackSet._feet_hidden``)."""
     own: np.ndarray | None = None
     noise: FloorNoise | None = None
     """The foot-pixel noise the boxes were projected with."""
-
-
-@dataclass(frozen=True)
-class _View:
-    """A message's camera and boxes: ``boxes`` (D, 5) those fused, ``occluders`` (n, 5) every valid box of the frame
-    (also those giving no floor point: they still hide people), ``own`` (D,) each fused box's row in it, and the
-    foot-pixel ``noise`` of the boxes."""
-
-    camera: CameraModel
-    world_from_cam: RigidTransform
-    boxes: np.ndarray
-    occluders: np.ndarray
-    own: np.ndarray
-    noise: FloorNoise
-
-    @property
-    def camera_xy(self) -> np.ndarray:
-        """The camera's floor position (m): the origin of bearings."""
-        return self.world_from_cam.translation[:2]
 
 
 class _FloorTrackSet(TrackSet):
@@ -98,8 +80,8 @@ class _FloorTrackSet(TrackSet):
         self.info: np.ndarray | None = None
         """(D, 3, 3) and (D, 3): what the detections being fused say about (x, y, H) (``FloorPoints.info``)."""
         self.info_vector: np.ndarray | None = None
-        self.view: _View | None = None
-        """The camera and boxes of the message being fused, for the hidden-feet rule (``_feet_hidden``)."""
+        self.fusing: tuple[CameraModel, _Measurement] | None = None
+        """The camera and the message being fused, for the hidden-feet rule (``_feet_hidden``)."""
 
     def accel_var(self, track: TrackState) -> float:
         return self.wp.accel_std**2
@@ -143,7 +125,7 @@ class _FloorTrackSet(TrackSet):
         if len(full):
             self._store([tracks[i] for i in full], *update_many(x[full], p[full], z[det[full]], r[det[full]]))
         if len(hid):
-            xy_cam = self.view.camera_xy
+            xy_cam = self.fusing[1].world_from_cam.translation[:2]  # the camera's floor position: bearings' origin
             self._store([tracks[i] for i in hid], *bearing_update(x[hid], p[hid], z[det[hid]], r[det[hid]], xy_cam))
 
     def _feet_hidden(self, x: np.ndarray, det: np.ndarray) -> np.ndarray:
@@ -155,13 +137,14 @@ class _FloorTrackSet(TrackSet):
         taken for a guess pulled toward the nearer person's feet (where the foot refinement tends to put hidden
         feet) and only the box's bearing updates the track. The track's row decides, not the box's: the box's own
         bottom is what the occlusion corrupts. ``foot`` measurement only (``foot_height`` has its own cue rules)."""
-        px, view = self.wp.hidden_feet_px, self.view
-        if px is None or view is None or len(view.occluders) < 2:
+        px = self.wp.hidden_feet_px
+        if px is None or self.fusing is None or len(self.fusing[1].occluders) < 2:
             return np.zeros(len(det), dtype=bool)
-        v = floor_to_image(view.camera, view.world_from_cam, x[:, :2])[0][:, 1]
-        return _hidden_feet_kernel(view.boxes[det, :4], view.own[det], view.occluders[:, :4], v, float(px),
-                                   self.wp.feet_span, self.wp.hidden_feet_sigma, view.noise.pixel_sigma,
-                                   view.noise.height_frac)
+        camera, m = self.fusing
+        v = floor_to_image(camera, m.world_from_cam, x[:, :2])[0][:, 1]
+        return _hidden_feet_kernel(m.boxes[det, :4], m.own[det], m.occluders[:, :4], v, float(px),
+                                   self.wp.feet_span, self.wp.hidden_feet_sigma, m.noise.pixel_sigma,
+                                   m.noise.height_frac)
 
     def new_filter(self, j: int, z: np.ndarray, r: np.ndarray) -> KalmanFilter:
         """At rest; with the height state, the box's (x, y, H) under the height prior."""
@@ -345,7 +328,7 @@ class WorldTracker:
             return floor_to_image(cal.camera, m.world_from_cam, xy)[1]
 
         self._set.info, self._set.info_vector = m.info, m.info_vector
-        self._set.view = _View(cal.camera, m.world_from_cam, m.boxes, m.occluders, m.own, m.noise)
+        self._set.fusing = (cal.camera, m)
         self._set.step(m.stamp, m.xy, m.cov, m.boxes, m.camera_id, expected)
         self._fused_until = m.stamp
 
