@@ -88,6 +88,6 @@ def test_train_acf_small_recipe_is_the_shipped_small_model() -> None:
     parsed = asdict(train_config(build_parser().parse_args(
         ["train", "acf", "--model-ds", "50,20.5", "--model-ds-pad", "64,32", "--max-depth", "3", "--ldcf", "3,4",
          "--no-ldcf-halve"])))
-    for folder in ("pos_dir", "neg_dir"):  # the shared folders of the machine that trained it
-        recorded.pop(folder), parsed.pop(folder)
+    for folder in ("pos_dir", "neg_dir", "scene_dir"):  # the same datasets/ folder under each machine's shared root
+        assert recorded.pop(folder).split("/datasets/", 1)[1] == parsed.pop(folder).split("/datasets/", 1)[1]
     assert {k: parsed[k] for k in recorded} == recorded
