@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from pdnav_core.bench.social import (
-    BODY_A, BODY_B, SCENES, SPAWN_CLEAR_M, Crowd, Perception, Scene, TrackerNoise, aggregate, bench_social, body_force,
+    BODY_A, BODY_B, PARKED, SCENES, SPAWN_CLEAR_M, Crowd, Perception, Scene, TrackerNoise, aggregate, bench_social, body_force,
     head_on_passes, make_scene, run_episode, wall_force, wilson,
 )
 from pdnav_core.errors import ConfigError
@@ -245,6 +245,21 @@ def test_walkers_leave_the_scene_at_their_destination():
         history.append(crowd.positions())
     assert history[-1][0, 0] > 1000 and p.observe(history) == []
     assert len(p.observe(history[:5])) == 1
+
+
+def test_doorway_walkers_get_through_the_door():
+    """Every walker of small doorway crowds (no robot) is through the door within 30 s; with the door as the one
+    waypoint, 6 of these 32 walkers stood pinned against the wall beside it or nose to nose in it."""
+    rng = np.random.default_rng(3)
+    for _ in range(4):
+        sc = make_scene("doorway", rng, n_people=8)
+        crowd = Crowd(sc, 0.1)
+        side = np.sign(sc.peds[:, 0] - 7.0)
+        for _ in range(300):
+            crowd.step(np.array([-100.0, -100.0, 0.0]), np.zeros(2))  # the robot far outside the scene
+        pos = crowd.positions()
+        left_behind = (pos[:, 0] < PARKED / 2) & (np.sign(pos[:, 0] - 7.0) == side)
+        assert not left_behind.any(), pos[left_behind]
 
 
 def test_collisions_with_a_standing_robot_are_counted_apart():

@@ -65,6 +65,12 @@ EXIT_M = 1.0
 """A walker this close to its last waypoint leaves the scene (parked far away, no longer tracked). Waypoints at
 the border are 0.3 m from the wall, whose repulsion stops walkers 0.6-1.2 m short of them (measured in corridor
 scenes): with 0.6 m two thirds of the corridor's walkers stayed, standing on the robot's goal."""
+DOOR_WAYPOINT_M = 1.2
+"""A doorway walker heads for a point this far in front of the door, then one this far behind it (both in its
+lane, on its right of the door's middle, as walkers in counterflow keep to one side), then on to its destination.
+With the door itself as the one waypoint, a walker switched to its destination up to :data:`WAYPOINT_REACHED_M`
+before the door, walked into the wall beside it and stood there, pinned by the wall's repulsion; and two walkers
+in the same lane could stand nose to nose in the door."""
 SPAWN_CLEAR_M = 1.5  #: pedestrians start at least this far (centres) from the robot's start [m]
 STANDING_MPS = 0.05  #: a robot slower than this at a first contact was standing: the person walked into it
 PARKED = 1e4  #: coordinate where pedestrians who left the scene are parked [m]
@@ -232,7 +238,9 @@ def make_scene(kind: str, rng: np.random.Generator, n_people: int | None = None,
             left = rng.random() < 0.5
             a = _clear_of(start, lambda: np.array([u(0.8, 5.5) if left else u(8.5, 13.2), u(0.8, 9.2)]))
             b = (u(8.5, 13.2) if left else u(0.8, 5.5), u(0.8, 9.2))
-            route = [(7.0, door_y + u(-0.3, 0.3)), b]
+            way = 1.0 if left else -1.0  # walking +x or -x; each keeps to its right in the door
+            lane = door_y - way * u(0.05, 0.3)
+            route = [(7.0 - way * DOOR_WAYPOINT_M, lane), (7.0 + way * DOOR_WAYPOINT_M, lane), b]
             peds.append(_walker(rng, a, route))
             routes.append(route)
     else:  # plaza: 14 m x 14 m, standing groups of 2-4 in rings, the rest walking across
