@@ -86,6 +86,7 @@ class SocialParams:
     body_radius: float = 0.3  #: person's body radius; the lethal core adds the robot radius [m]
     standing_speed: float = 0.1  #: below this speed a person counts as standing (no heading) [m/s]
     max_speed: float = 2.5  #: speeds above this are clipped (tracker glitches) [m/s]
+    cutoff: float = 0.25  #: costs below this are not written (sets the window size around each person)
     horizon_s: float = 6.0  #: how far ahead people's positions are predicted [s]
     horizon_min_weight: float = 0.5  #: cost weight at the horizon end (1 at the current position)
     robot_speed: float = 0.8  #: robot speed for the arrival-time estimate of time-aware prediction (0 = off) [m/s]
@@ -113,7 +114,6 @@ class SocialParams:
         for name, ok in checks.items():
             if not ok:
                 raise ConfigError(f"social parameter {name}={getattr(self, name)!r} is out of range")
-    cutoff: float = 0.25  #: costs below this are not written (sets the window size around each person)
 
 
 @numba.njit(cache=True)
