@@ -275,3 +275,21 @@ def test_collisions_with_a_standing_robot_are_counted_apart():
     e = _figures("hall", "pdnav", driving, person, False, 5.9, [], 0.1, 0.55)
     assert (e.collisions, e.collisions_standing) == (1, 0)
     assert aggregate([e, e])["collisions_standing"] == 0
+
+
+def test_pedestrian_contacts_count_touching_pairs_once():
+    """The crowd's own contacts: a pair passing 0.5 m apart (centres; bodies 0.3 m) touches, counted once however
+    long; a third walker 0.7 m away and the parked ones (left the scene) do not."""
+    from pdnav_core.bench.social import _figures, pedestrian_contacts
+
+    t = np.arange(0, 4, 0.1)
+    a = np.stack([t, np.zeros_like(t), np.ones_like(t), np.zeros_like(t)], axis=1)
+    b = a + [0.0, 0.5, 0.0, 0.0]
+    c = a + [0.0, -0.7, 0.0, 0.0]
+    parked = np.tile([[PARKED, PARKED, 0.0, 0.0], [PARKED + 10, PARKED, 0.0, 0.0]], (len(t), 1, 1))
+    people = np.concatenate([np.stack([a, b, c], axis=1), parked], axis=1)
+    assert pedestrian_contacts(people) == 1
+    assert pedestrian_contacts(people[:, [0, 2, 3, 4]]) == 0
+    e = _figures("hall", "pdnav", np.tile([[0.0, 5.0, 0.0]], (len(t), 1)), people, False, 3.9, [], 0.1, 0.55)
+    assert e.pedestrian_contacts == 1 and e.collisions == 0
+    assert aggregate([e, e])["pedestrian_contacts_per_pedestrian"] == pytest.approx(2 * 2 / 10)

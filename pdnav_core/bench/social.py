@@ -436,6 +436,7 @@ class Episode:
     people: np.ndarray  #: (T, n, 4)
     wall_hit: bool = False  #: the robot's centre entered a wall cell (the episode stops there, failed)
     collisions_standing: int = 0  #: of the collisions, those whose first contact found the robot standing
+    pedestrian_contacts: int = 0  #: pairs of pedestrians whose bodies touched (the crowd's own contacts)
     time_ratio: float = math.nan  #: time to goal over the episode without people (successes only)
     path_ratio: float = math.nan
 
@@ -466,6 +467,18 @@ def head_on_passes(robot: np.ndarray, people: np.ndarray, dt: float, within_m: f
         count += 1
         left += int(-h[1] * r[0] + h[0] * r[1] > 0)
     return count, left
+
+
+def pedestrian_contacts(people: np.ndarray) -> int:
+    """Distinct pairs of pedestrians whose bodies touched (centres closer than twice :data:`PERSON_RADIUS`) at some
+    step of ``people`` (T, n, 4); those who left the scene are parked far apart. Context for the robot's
+    collisions: how often the crowd's own members touch."""
+    n = people.shape[1]
+    touched = np.zeros((n, n), dtype=bool)
+    for frame in people[:, :, :2]:
+        d = np.linalg.norm(frame[:, None] - frame[None], axis=2)
+        touched |= d < 2 * PERSON_RADIUS
+    return int((np.triu(touched, 1)).sum())
 
 
 def planner_params(name: str) -> PlannerParams:
@@ -553,7 +566,8 @@ def _figures(scene: str, planner: str, robot: np.ndarray, people: np.ndarray, re
     head_on, left = head_on_passes(robot, people, dt)
     return Episode(scene, planner, reached, t, path, collisions, float((nearest < 0.5).mean()),
                    float((nearest < 1.2).mean()), min_d, irregular, jerk, head_on, left,
-                   len(plan_ms) / max(t, dt), plan_ms, robot, people, collisions_standing=standing)
+                   len(plan_ms) / max(t, dt), plan_ms, robot, people, collisions_standing=standing,
+                   pedestrian_contacts=pedestrian_contacts(people))
 
 
 def _ci_mean(values: Sequence[float]) -> dict[str, float | None]:
@@ -589,6 +603,8 @@ def aggregate(episodes: Sequence[Episode]) -> dict[str, Any]:
         "collisions": sum(e.collisions for e in episodes),
         "collision_episodes": sum(e.collisions > 0 for e in episodes),
         "collisions_standing": sum(e.collisions_standing for e in episodes),
+        "pedestrian_contacts_per_pedestrian": round(2 * sum(e.pedestrian_contacts for e in episodes)
+                                                    / max(sum(e.people.shape[1] for e in episodes), 1), 4),
         "wall_hits": sum(e.wall_hit for e in episodes),
         "left_pass_rate": round(left / head_on, 4) if head_on else None, "left_pass_ci95": wilson(left, head_on),
         "head_on_encounters": head_on,
