@@ -13,6 +13,7 @@ from pdnav_core.acf.pair import AcfPairDetector, check_pair
 from pdnav_core.errors import ConfigError, InputError, ModelFormatError
 from pdnav_core.eval.suites import scale_image
 from pdnav_core.io.frames import read_image
+from pdnav_core.verifier.scene_set import detector_sha256
 
 
 @pytest.fixture(scope="module")
@@ -108,6 +109,15 @@ def test_pair_offset_cli_writes_a_calibrated_small_model(shared: Path, tmp_path:
     m, shipped = load_model(out), load_model_any("small")
     assert m.info["score_offset"] == pytest.approx(shipped.info.get("score_offset", 0.0) + best)  # offsets add up
     assert m.opts.casc_thr == pytest.approx(shipped.opts.casc_thr + best)
+    assert m.info["score_offset_fit"]["large_sha256"] == detector_sha256("large")
+
+
+def test_shipped_small_models_offset_was_fitted_against_the_shipped_large_model() -> None:
+    """The 50-px model's score offset puts its scores on the 100-px model's scale: the sha256 recorded with the
+    offset names the 100-px model file that ``default`` pairs it with today (a retrained 100-px model needs
+    ``pdnav train acf-pair-offset`` again, as the README's recipe does)."""
+    fit = load_model_any("small").info["score_offset_fit"]
+    assert fit["large"] == "large" and fit["large_sha256"] == detector_sha256("large")
 
 
 def test_threads_give_the_same_windows_in_the_same_order(half_frame: np.ndarray, shared: Path) -> None:

@@ -212,6 +212,7 @@ def _pair_offset(args: argparse.Namespace) -> int:
     from pdnav_core.acf.pair import AcfPairDetector
     from pdnav_core.acf.scenes import annotated_scenes
     from pdnav_core.errors import ConfigError
+    from pdnav_core.verifier.scene_set import detector_sha256
 
     try:
         lo, hi, step = (float(v) for v in args.offsets.split(","))
@@ -229,7 +230,8 @@ def _pair_offset(args: argparse.Namespace) -> int:
     out = with_score_offset(small, best)
     out.info = {**out.info, "score_offset_fit": {"scenes": str(args.scene_dir), "n_scenes": len(scenes),
                                                  "scene_scale": args.scene_scale, "offsets": args.offsets,
-                                                 "large": str(args.large)}}
+                                                 "large": str(args.large),
+                                                 "large_sha256": detector_sha256(args.large)}}
     save_model(args.out, out)
     print(f"wrote {args.out} (scores {best:+.2f})")
     return 0
