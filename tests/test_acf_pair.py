@@ -13,7 +13,7 @@ from pdnav_core.acf.pair import AcfPairDetector, check_pair
 from pdnav_core.errors import ConfigError, InputError, ModelFormatError
 from pdnav_core.eval.suites import scale_image
 from pdnav_core.io.frames import read_image
-from pdnav_core.verifier.scene_set import detector_sha256
+from pdnav_core.acf.detector import detector_sha256
 
 
 @pytest.fixture(scope="module")

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from pdnav_core.bench.social import (
-    BODY_A, BODY_B, PARKED, SCENES, SPAWN_CLEAR_M, Crowd, Perception, Scene, TrackerNoise, aggregate, bench_social, body_force,
-    head_on_passes, make_scene, run_episode, wall_force, wilson,
+    BODY_A, BODY_B, PARKED, SCENES, SPAWN_CLEAR_M, Crowd, Perception, Scene, TrackerNoise, aggregate, bench_social,
+    body_force, head_on_passes, make_scene, run_episode, wall_force, wilson,
 )
 from pdnav_core.errors import ConfigError
 
@@ -248,8 +248,8 @@ def test_walkers_leave_the_scene_at_their_destination():
 
 
 def test_doorway_walkers_get_through_the_door():
-    """Every walker of small doorway crowds (no robot) is through the door within 30 s; with the door as the one
-    waypoint, 6 of these 32 walkers stood pinned against the wall beside it or nose to nose in it."""
+    """Every walker of small doorway crowds (no robot) is through the door within 30 s (with the door as the one
+    waypoint, walkers stood pinned against the wall beside it or nose to nose in it)."""
     rng = np.random.default_rng(3)
     for _ in range(4):
         sc = make_scene("doorway", rng, n_people=8)
@@ -278,18 +278,24 @@ def test_collisions_with_a_standing_robot_are_counted_apart():
 
 
 def test_pedestrian_contacts_count_touching_pairs_once():
-    """The crowd's own contacts: a pair passing 0.5 m apart (centres; bodies 0.3 m) touches, counted once however
-    long; a third walker 0.7 m away and the parked ones (left the scene) do not."""
+    """The crowd's own contacts: a pair coming within 0.5 m (centres; bodies 0.3 m) touches, counted once however
+    long; a walker 0.7 m away, a pair drawn overlapping that never separates and the parked ones (left the
+    scene) do not count; an overlapping pair that separates and touches again does."""
     from pdnav_core.bench.social import _figures, pedestrian_contacts
 
     t = np.arange(0, 4, 0.1)
     a = np.stack([t, np.zeros_like(t), np.ones_like(t), np.zeros_like(t)], axis=1)
-    b = a + [0.0, 0.5, 0.0, 0.0]
+    b = a + np.stack([np.zeros_like(t), np.where(t < 1, 1.0, 0.5), 0 * t, 0 * t], axis=1)  # comes to 0.5 m at 1 s
     c = a + [0.0, -0.7, 0.0, 0.0]
     parked = np.tile([[PARKED, PARKED, 0.0, 0.0], [PARKED + 10, PARKED, 0.0, 0.0]], (len(t), 1, 1))
     people = np.concatenate([np.stack([a, b, c], axis=1), parked], axis=1)
     assert pedestrian_contacts(people) == 1
     assert pedestrian_contacts(people[:, [0, 2, 3, 4]]) == 0
+    spawned = np.stack([a, a + [0.0, 0.4, 0.0, 0.0]], axis=1)  # overlapping from the first step on
+    assert pedestrian_contacts(spawned) == 0
+    apart = np.where((t > 1) & (t < 2), 1.0, 0.4)
+    again = np.stack([a, a + np.stack([0 * t, apart, 0 * t, 0 * t], axis=1)], axis=1)
+    assert pedestrian_contacts(again) == 1
     e = _figures("hall", "pdnav", np.tile([[0.0, 5.0, 0.0]], (len(t), 1)), people, False, 3.9, [], 0.1, 0.55)
     assert e.pedestrian_contacts == 1 and e.collisions == 0
     assert aggregate([e, e])["pedestrian_contacts_per_pedestrian"] == pytest.approx(2 * 2 / 10)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import ast
 from dataclasses import asdict
+from pathlib import Path
 from typing import Iterator
 
 from pdnav.cli.main import build_parser
@@ -80,14 +81,16 @@ def test_train_acf_defaults_are_the_shipped_recipe() -> None:
 
 def test_train_acf_small_recipe_is_the_shipped_small_model() -> None:
     """The README's recipe of the default detector's 50-px model parses to the config in its shipped log."""
-    from pdnav.cli.acf_train import train_config
-    from pdnav_core.paths import MODELS_DIR
+    from pdnav.cli.acf_train import NEG_DIR, POS_DIR, SCENE_DIR, train_config
+    from pdnav_core.paths import MODELS_DIR, shared_root
 
     line = next(t for t in (MODELS_DIR / "acf_small_train.log").read_text().splitlines() if "] config: " in t)
     recorded = ast.literal_eval(line.split("] config: ", 1)[1])
     parsed = asdict(train_config(build_parser().parse_args(
         ["train", "acf", "--model-ds", "50,20.5", "--model-ds-pad", "64,32", "--max-depth", "3", "--ldcf", "3,4",
          "--no-ldcf-halve"])))
-    for folder in ("pos_dir", "neg_dir", "scene_dir"):  # the same datasets/ folder under each machine's shared root
-        assert recorded.pop(folder).split("/datasets/", 1)[1] == parsed.pop(folder).split("/datasets/", 1)[1]
+    # the shared folders of the machine that trained it: the same folders below each machine's shared root
+    for folder, parts in (("pos_dir", POS_DIR), ("neg_dir", NEG_DIR), ("scene_dir", SCENE_DIR)):
+        assert Path(recorded.pop(folder)).parts[-len(parts):] == parts
+        assert parsed.pop(folder) == str(shared_root().joinpath(*parts))
     assert {k: parsed[k] for k in recorded} == recorded

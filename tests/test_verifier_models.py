@@ -157,7 +157,7 @@ def test_shipped_fusion_rule_was_fitted_with_the_shipped_detector() -> None:
     """The shipped verifier's fused rule and paper threshold were fitted on the default detector's proposals: the
     sha256 recorded with them names the model files that ``default`` loads today (a retrained or replaced ACF
     model needs ``pdnav train verifier --refit-fusion``, as the README's recipe does)."""
-    from pdnav_core.verifier.scene_set import detector_sha256
+    from pdnav_core.acf.detector import detector_sha256
     from pdnav_core.verifier.verifier import resolve_weights
 
     _, meta = load_checkpoint(resolve_weights("default"))
@@ -169,8 +169,7 @@ def test_detector_sha256_names_each_model_file(tmp_path: Path) -> None:
     """``a+b`` gives the files' sha256 joined by ``+``, ``default`` the two shipped files'; a missing file raises."""
     import hashlib
 
-    from pdnav_core.acf.detector import SHIPPED
-    from pdnav_core.verifier.scene_set import detector_sha256
+    from pdnav_core.acf.detector import SHIPPED, detector_sha256
 
     a, b = tmp_path / "a.npz", tmp_path / "b.npz"
     a.write_bytes(b"one")

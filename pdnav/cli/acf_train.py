@@ -212,7 +212,7 @@ def _pair_offset(args: argparse.Namespace) -> int:
     from pdnav_core.acf.pair import AcfPairDetector
     from pdnav_core.acf.scenes import annotated_scenes
     from pdnav_core.errors import ConfigError
-    from pdnav_core.verifier.scene_set import detector_sha256
+    from pdnav_core.acf.detector import detector_sha256
 
     try:
         lo, hi, step = (float(v) for v in args.offsets.split(","))

@@ -154,7 +154,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from pdnav_core.verifier.network import NetConfig, save_checkpoint
-    from pdnav_core.verifier.scene_set import detector_sha256
+    from pdnav_core.acf.detector import detector_sha256
     from pdnav_core.verifier.train import TrainConfig, evaluate, train_verifier
 
     torch.set_num_threads(args.threads)
@@ -286,7 +286,7 @@ def _paper_threshold(args: argparse.Namespace) -> dict[str, Any]:
 def _refit_fusion(args: argparse.Namespace) -> int:
     from pdnav_core.verifier.dataset import load_cached
     from pdnav_core.verifier.network import load_checkpoint, save_checkpoint
-    from pdnav_core.verifier.scene_set import detector_sha256
+    from pdnav_core.acf.detector import detector_sha256
 
     src = Path(args.refit_fusion)
     net, meta = load_checkpoint(src)

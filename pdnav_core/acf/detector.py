@@ -19,6 +19,7 @@ from pdnav_core.acf.options import DetectorOptions
 from pdnav_core.acf.pyramid import Pyramid, chns_pyramid_luv
 from pdnav_core.acf.scan import Scan, scan_windows, thread_pool
 from pdnav_core.errors import DataNotFoundError, InputError
+from pdnav_core.io.digest import file_sha256
 from pdnav_core.paths import MODELS_DIR
 
 if TYPE_CHECKING:
@@ -30,6 +31,14 @@ SMALL_MODEL = MODELS_DIR / "acf_small.npz"  # the 50-px model of the default det
 SHIPPED = {"large": DEFAULT_MODEL, "small": SMALL_MODEL}
 #: Detector names :func:`load_detector` knows besides model files.
 DETECTOR_NAMES = ("default", "large", "upsampled", "small")
+
+
+def detector_sha256(spec: str) -> str:
+    """The sha256 of the model file(s) of ACF spec ``spec`` joined by ``+``: what ``default`` means changes when a
+    shipped model is retrained or replaced, and this names the files themselves."""
+    text = str(spec)
+    names = {"default": ["large", "small"], "upsampled": ["large"]}.get(text) or text.split("+")
+    return "+".join(file_sha256(SHIPPED[n] if n in SHIPPED else Path(n)) for n in names)
 TRAIN_COMMAND = "pdnav train acf"
 
 

@@ -470,15 +470,19 @@ def head_on_passes(robot: np.ndarray, people: np.ndarray, dt: float, within_m: f
 
 
 def pedestrian_contacts(people: np.ndarray) -> int:
-    """Distinct pairs of pedestrians whose bodies touched (centres closer than twice :data:`PERSON_RADIUS`) at some
-    step of ``people`` (T, n, 4); those who left the scene are parked far apart. Context for the robot's
-    collisions: how often the crowd's own members touch."""
+    """Distinct pairs of pedestrians whose bodies came into contact (centres closer than twice
+    :data:`PERSON_RADIUS`) at some step of ``people`` (T, n, 4) after not touching at the step before, so a pair
+    drawn overlapping at the start counts only if it touches again; those who left the scene are parked far
+    apart. Context for the robot's collisions: how often the crowd's own members touch."""
     n = people.shape[1]
-    touched = np.zeros((n, n), dtype=bool)
+    came = np.zeros((n, n), dtype=bool)
+    before = None
     for frame in people[:, :, :2]:
-        d = np.linalg.norm(frame[:, None] - frame[None], axis=2)
-        touched |= d < 2 * PERSON_RADIUS
-    return int((np.triu(touched, 1)).sum())
+        now = np.linalg.norm(frame[:, None] - frame[None], axis=2) < 2 * PERSON_RADIUS
+        if before is not None:
+            came |= now & ~before
+        before = now
+    return int(np.triu(came, 1).sum())
 
 
 def planner_params(name: str) -> PlannerParams:

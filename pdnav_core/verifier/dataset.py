@@ -28,6 +28,7 @@ import cv2
 import numpy as np
 
 from pdnav_core.errors import DataNotFoundError, InputError, ModelFormatError
+from pdnav_core.io.digest import file_sha256
 from pdnav_core.io.frames import images_under
 from pdnav_core.verifier.crops import DEFAULT_CONTEXT, crop_proposals, crop_windows
 
@@ -139,14 +140,6 @@ def group_split(groups: list[str], fraction: float, rng: np.random.Generator) ->
     n_val = max(1, int(round(fraction * len(uniq))))
     val = set(rng.choice(uniq, n_val, replace=False).tolist()) if len(uniq) > 1 else set()
     return np.array([g in val for g in groups], dtype=bool)
-
-
-def file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def listing_digest(files: list[Path], root: Path) -> str:

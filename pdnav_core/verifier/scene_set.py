@@ -196,20 +196,10 @@ def build_scene_training_set(
     return data
 
 
-def detector_sha256(spec: str) -> str:
-    """The sha256 of the model file(s) of ACF spec ``spec`` joined by ``+``: what ``default`` means changes when a
-    shipped model is retrained or replaced, and this names the files themselves."""
-    from pdnav_core.acf.detector import SHIPPED
-    from pdnav_core.verifier.dataset import file_sha256
-
-    text = str(spec)
-    names = {"default": ["large", "small"], "upsampled": ["large"]}.get(text) or text.split("+")
-    return "+".join(file_sha256(SHIPPED[n] if n in SHIPPED else Path(n)) for n in names)
-
-
 def full_detector(spec: str) -> tuple[Detector, str, str]:
     """The detector of ACF spec ``spec`` as ``pdnav detect`` loads it, :func:`detector_sha256` of it (so a
     retrained shipped model changes the cache key), and a description."""
     from pdnav_core.acf import load_detector
+    from pdnav_core.acf.detector import detector_sha256
 
     return load_detector(spec), detector_sha256(spec), str(spec)
