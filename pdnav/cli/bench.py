@@ -117,7 +117,8 @@ def _bench_social(args: argparse.Namespace) -> int:
         print(f"  {name:14s} success {f['success_rate']:.3f}  collisions {f['collisions']}  "
               f"within 0.5 m {f['intrusion_0_5m']}  within 1.2 m {f['intrusion_1_2m']}  "
               f"min clearance {f['min_distance']} m  time x{f['time_ratio']}  path x{f['path_ratio']}  "
-              f"left passes {f['left_pass_rate']} of {f['head_on_encounters']}")
+              f"left passes {f['left_pass_rate']} of {f['head_on_encounters']}  "
+              f"crowd contacts {f['pedestrian_contacts_per_pedestrian']} per pedestrian")
     if args.plot:
         print(f"plot: {plot(result, args.plot)}")
     save_results("social", s, args)
