@@ -8,12 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pdnav_core.acf.detector import DEFAULT_MODEL, SMALL_MODEL, AcfDetector, load_detector, load_model_any
+from pdnav_core.acf.detector import (
+    DEFAULT_MODEL, SMALL_MODEL, AcfDetector, detector_sha256, load_detector, load_model_any,
+)
 from pdnav_core.acf.pair import AcfPairDetector, check_pair
 from pdnav_core.errors import ConfigError, InputError, ModelFormatError
 from pdnav_core.eval.suites import scale_image
 from pdnav_core.io.frames import read_image
-from pdnav_core.acf.detector import detector_sha256
 
 
 @pytest.fixture(scope="module")

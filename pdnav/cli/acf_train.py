@@ -207,12 +207,11 @@ def _pair_offset(args: argparse.Namespace) -> int:
     import numpy as np
 
     from pdnav_core.acf.calibrate import calibration_frames, fit_offset, with_score_offset
-    from pdnav_core.acf.detector import load_model_any
+    from pdnav_core.acf.detector import detector_sha256, load_model_any
     from pdnav_core.acf.model import save_model
     from pdnav_core.acf.pair import AcfPairDetector
     from pdnav_core.acf.scenes import annotated_scenes
     from pdnav_core.errors import ConfigError
-    from pdnav_core.acf.detector import detector_sha256
 
     try:
         lo, hi, step = (float(v) for v in args.offsets.split(","))

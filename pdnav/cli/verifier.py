@@ -153,8 +153,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     import torch
     from tqdm import tqdm
 
-    from pdnav_core.verifier.network import NetConfig, save_checkpoint
     from pdnav_core.acf.detector import detector_sha256
+    from pdnav_core.verifier.network import NetConfig, save_checkpoint
     from pdnav_core.verifier.train import TrainConfig, evaluate, train_verifier
 
     torch.set_num_threads(args.threads)
@@ -284,9 +284,9 @@ def _paper_threshold(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _refit_fusion(args: argparse.Namespace) -> int:
+    from pdnav_core.acf.detector import detector_sha256
     from pdnav_core.verifier.dataset import load_cached
     from pdnav_core.verifier.network import load_checkpoint, save_checkpoint
-    from pdnav_core.acf.detector import detector_sha256
 
     src = Path(args.refit_fusion)
     net, meta = load_checkpoint(src)

@@ -31,6 +31,7 @@ SMALL_MODEL = MODELS_DIR / "acf_small.npz"  # the 50-px model of the default det
 SHIPPED = {"large": DEFAULT_MODEL, "small": SMALL_MODEL}
 #: Detector names :func:`load_detector` knows besides model files.
 DETECTOR_NAMES = ("default", "large", "upsampled", "small")
+TRAIN_COMMAND = "pdnav train acf"
 
 
 def detector_sha256(spec: str) -> str:
@@ -39,7 +40,6 @@ def detector_sha256(spec: str) -> str:
     text = str(spec)
     names = {"default": ["large", "small"], "upsampled": ["large"]}.get(text) or text.split("+")
     return "+".join(file_sha256(SHIPPED[n] if n in SHIPPED else Path(n)) for n in names)
-TRAIN_COMMAND = "pdnav train acf"
 
 
 class AcfDetector:

@@ -474,14 +474,9 @@ def pedestrian_contacts(people: np.ndarray) -> int:
     :data:`PERSON_RADIUS`) at some step of ``people`` (T, n, 4) after not touching at the step before, so a pair
     drawn overlapping at the start counts only if it touches again; those who left the scene are parked far
     apart. Context for the robot's collisions: how often the crowd's own members touch."""
-    n = people.shape[1]
-    came = np.zeros((n, n), dtype=bool)
-    before = None
-    for frame in people[:, :, :2]:
-        now = np.linalg.norm(frame[:, None] - frame[None], axis=2) < 2 * PERSON_RADIUS
-        if before is not None:
-            came |= now & ~before
-        before = now
+    xy = people[:, :, :2]
+    touch = np.linalg.norm(xy[:, :, None] - xy[:, None], axis=3) < 2 * PERSON_RADIUS  # (T, n, n)
+    came = (touch[1:] & ~touch[:-1]).any(axis=0)
     return int(np.triu(came, 1).sum())
 
 
