@@ -126,3 +126,19 @@ def test_from_clf_and_incomplete_trees(model):
     bad[1, 1] = 1
     with pytest.raises(ModelFormatError):
         AcfModel.from_clf(SimpleNamespace(**{**vars(clf), "child": bad}))
+
+
+def test_detector_sha256_names_each_model_file(tmp_path) -> None:
+    """``a+b`` gives the files' sha256 joined by ``+``, ``default`` the two shipped files'; a missing file raises."""
+    import hashlib
+
+    from pdnav_core.acf.detector import SHIPPED, detector_sha256
+
+    a, b = tmp_path / "a.npz", tmp_path / "b.npz"
+    a.write_bytes(b"one")
+    b.write_bytes(b"two")
+    assert detector_sha256(f"{a}+{b}") == "+".join(hashlib.sha256(x).hexdigest() for x in (b"one", b"two"))
+    shipped = [hashlib.sha256(SHIPPED[n].read_bytes()).hexdigest() for n in ("large", "small")]
+    assert detector_sha256("default") == "+".join(shipped)
+    with pytest.raises(FileNotFoundError):
+        detector_sha256(str(tmp_path / "missing.npz"))

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from pdnav_core.bench.social import (
-    BODY_A, BODY_B, PARKED, SCENES, SPAWN_CLEAR_M, Crowd, Perception, Scene, TrackerNoise, aggregate, bench_social,
-    body_force, head_on_passes, make_scene, run_episode, wall_force, wilson,
+    BODY_A, BODY_B, DOOR_X_M, PARKED, SCENES, SPAWN_CLEAR_M, Crowd, Perception, Scene, TrackerNoise, aggregate,
+    bench_social, body_force, head_on_passes, make_scene, run_episode, wall_force, wilson,
 )
 from pdnav_core.errors import ConfigError
 
@@ -254,11 +254,11 @@ def test_doorway_walkers_get_through_the_door():
     for _ in range(4):
         sc = make_scene("doorway", rng, n_people=8)
         crowd = Crowd(sc, 0.1)
-        side = np.sign(sc.peds[:, 0] - 7.0)
+        side = np.sign(sc.peds[:, 0] - DOOR_X_M)
         for _ in range(300):
             crowd.step(np.array([-100.0, -100.0, 0.0]), np.zeros(2))  # the robot far outside the scene
         pos = crowd.positions()
-        left_behind = (pos[:, 0] < PARKED / 2) & (np.sign(pos[:, 0] - 7.0) == side)
+        left_behind = (pos[:, 0] < PARKED / 2) & (np.sign(pos[:, 0] - DOOR_X_M) == side)
         assert not left_behind.any(), pos[left_behind]
 
 

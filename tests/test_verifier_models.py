@@ -163,19 +163,3 @@ def test_shipped_fusion_rule_was_fitted_with_the_shipped_detector() -> None:
     _, meta = load_checkpoint(resolve_weights("default"))
     assert meta.get("fusion_acf_sha256") == detector_sha256("default")
     assert meta["paper_threshold"]["acf_model"] == "default"
-
-
-def test_detector_sha256_names_each_model_file(tmp_path: Path) -> None:
-    """``a+b`` gives the files' sha256 joined by ``+``, ``default`` the two shipped files'; a missing file raises."""
-    import hashlib
-
-    from pdnav_core.acf.detector import SHIPPED, detector_sha256
-
-    a, b = tmp_path / "a.npz", tmp_path / "b.npz"
-    a.write_bytes(b"one")
-    b.write_bytes(b"two")
-    assert detector_sha256(f"{a}+{b}") == "+".join(hashlib.sha256(x).hexdigest() for x in (b"one", b"two"))
-    shipped = [hashlib.sha256(SHIPPED[n].read_bytes()).hexdigest() for n in ("large", "small")]
-    assert detector_sha256("default") == "+".join(shipped)
-    with pytest.raises(FileNotFoundError):
-        detector_sha256(str(tmp_path / "missing.npz"))

@@ -65,6 +65,8 @@ EXIT_M = 1.0
 """A walker this close to its last waypoint leaves the scene (parked far away, no longer tracked). Waypoints at
 the border are 0.3 m from the wall, whose repulsion stops walkers 0.6-1.2 m short of them (measured in corridor
 scenes): with 0.6 m two thirds of the corridor's walkers stayed, standing on the robot's goal."""
+DOOR_X_M = 7.0
+"""The doorway scene's wall (0.2 m thick) stands at this x, across the 14 m x 10 m room."""
 DOOR_WAYPOINT_M = 1.2
 """A doorway walker heads for a point this far in front of the door, then one this far behind it (both in its
 lane, on its right of the door's middle, as walkers in counterflow keep to one side), then on to its destination.
@@ -233,14 +235,15 @@ def make_scene(kind: str, rng: np.random.Generator, n_people: int | None = None,
     elif kind == "doorway":  # 14 m x 10 m split at x = 7 by a wall with a 1.8 m door, both ways through it
         size, start, goal = (14.0, 10.0), (2.0, u(2, 8), 0.0), (12.0, u(2, 8))
         door_y = u(4, 6)
-        walls = [(6.9, 0, 7.1, door_y - 0.9), (6.9, door_y + 0.9, 7.1, 10.0)]
+        x0, x1 = DOOR_X_M - 0.1, DOOR_X_M + 0.1
+        walls = [(x0, 0, x1, door_y - 0.9), (x0, door_y + 0.9, x1, 10.0)]
         for _ in range(n):
             left = rng.random() < 0.5
             a = _clear_of(start, lambda: np.array([u(0.8, 5.5) if left else u(8.5, 13.2), u(0.8, 9.2)]))
             b = (u(8.5, 13.2) if left else u(0.8, 5.5), u(0.8, 9.2))
             way = 1.0 if left else -1.0  # walking +x or -x; each keeps to its right in the door
             lane = door_y - way * u(0.05, 0.3)
-            route = [(7.0 - way * DOOR_WAYPOINT_M, lane), (7.0 + way * DOOR_WAYPOINT_M, lane), b]
+            route = [(DOOR_X_M - way * DOOR_WAYPOINT_M, lane), (DOOR_X_M + way * DOOR_WAYPOINT_M, lane), b]
             peds.append(_walker(rng, a, route))
             routes.append(route)
     else:  # plaza: 14 m x 14 m, standing groups of 2-4 in rings, the rest walking across
