@@ -11,7 +11,7 @@ from pdnav_core.errors import ConfigError, InputError
 from pdnav_core.planning import HumanAwarePlanner, OccupancyGrid, Person, PlannerParams, SocialParams
 from pdnav_core.planning.astar import astar, cost_to_go, workspace
 from pdnav_core.planning.scenarios import walled_room
-from pdnav_core.planning.social import add_person_cost
+from pdnav_core.planning.social import add_person_cost, head_on_weight
 
 
 @pytest.fixture(scope="module")
@@ -76,6 +76,50 @@ def test_passing_cost_on_the_left_when_asked() -> None:
     right, left = (float(social[round(5.525 / 0.05 - 0.5), round(x / 0.05 - 0.5)]) for x in (6.025, 3.975))
     assert left > right > 0.0
     assert left == pytest.approx(_cost_at(SocialParams(), walker, [(6.025, 5.525)])[0], rel=1e-6)  # mirror image
+
+
+def test_head_on_weight_falls_with_the_angle_off_straight_against() -> None:
+    params = SocialParams(head_on_deg=60.0)
+    way = (1.0, 0.0)
+
+    def weight(deg: float, speed: float = 1.0) -> float:
+        return head_on_weight(Person(0.0, 0.0, speed * math.cos(math.radians(deg)),
+                                     speed * math.sin(math.radians(deg))), way, params)
+
+    assert weight(180.0) == pytest.approx(1.0) and weight(180.0, speed=0.05) == 0.0  # standing: no heading
+    assert weight(150.0) == pytest.approx((math.cos(math.radians(30.0)) - 0.5) / 0.5)
+    assert weight(120.0) == pytest.approx(0.0, abs=1e-12) and weight(90.0) == 0.0 and weight(0.0) == 0.0
+
+
+def test_head_on_walkers_get_the_stronger_passing_cost(room: OccupancyGrid) -> None:
+    """A person walking straight against the robot's way carries the passing cost with the peak
+    ``passing_amplitude_head_on``, blending to the usual peak at ``head_on_deg`` off it; one crossing it the
+    usual peak; and the no-social planner none."""
+    params = SocialParams(amplitude=0.0, horizon_s=0.0)
+    walker = Person(5.0, 5.0, 0.0, 1.0)  # walking +y: the right is +x
+    usual = _cost_at(params, walker, [(6.025, 5.025)])[0]
+    social = np.zeros((200, 200))
+    add_person_cost(social, (0.0, 0.0), 0.05, walker, params, head_on=1.0)
+    strong = float(social[round(5.025 / 0.05 - 0.5), round(6.025 / 0.05 - 0.5)])
+    assert usual > 0.0
+    assert strong == pytest.approx(usual * params.passing_amplitude_head_on / params.passing_amplitude, rel=1e-6)
+    planner = HumanAwarePlanner(room, PlannerParams(wall_cost=0.0, social=params))
+
+    def right_cost(heading_deg: float) -> float:
+        """Cost 0.8 m to the right of a person at (5, 3) heading ``heading_deg`` (0 = +x, the robot's way)."""
+        h = np.radians(heading_deg)
+        hx, hy = math.cos(h), math.sin(h)
+        px, py = 5.0 + 0.8 * hy, 3.0 - 0.8 * hx  # the right of heading (hx, hy) is (hy, -hx)
+        cost, _ = planner.cost_layers([Person(5.0, 3.0, hx, hy)], (1.0, 3.0), (9.0, 3.0))
+        return float(cost[room.world_to_cell(px, py)])
+
+    against, off_30, off_60, crossing = (right_cost(d) for d in (180.0, 150.0, 120.0, 90.0))
+    assert against == pytest.approx(3.0 * crossing, rel=0.1) and crossing < off_30 < against
+    assert off_60 == pytest.approx(crossing, rel=0.05)
+    no_social = SocialParams(amplitude=0.0, passing_amplitude=0.0, passing_amplitude_head_on=0.0)
+    cost, _ = HumanAwarePlanner(room, PlannerParams(wall_cost=0.0, social=no_social)).cost_layers(
+        [Person(5.0, 3.0, -1.0, 0.0)], (1.0, 3.0), (9.0, 3.0))
+    assert float(cost.max()) == 0.0
 
 
 def test_same_way_walker_is_overtaken_on_the_right_only_into_oncoming_traffic(room: OccupancyGrid) -> None:
@@ -209,7 +253,9 @@ def test_same_cell_start_and_goal(room: OccupancyGrid) -> None:
 @pytest.mark.parametrize(
     "params",
     [PlannerParams(wall_decay=0.0), PlannerParams(robot_radius=-0.1), PlannerParams(social_downsample=0),
-     PlannerParams(social=SocialParams(sigma_min=0.0)), PlannerParams(social=SocialParams(cutoff=-1.0))],
+     PlannerParams(social=SocialParams(sigma_min=0.0)), PlannerParams(social=SocialParams(cutoff=-1.0)),
+     PlannerParams(social=SocialParams(passing_amplitude_head_on=-1.0)),
+     PlannerParams(social=SocialParams(head_on_deg=200.0))],
 )
 def test_bad_parameters_are_config_errors(room: OccupancyGrid, params: PlannerParams) -> None:
     with pytest.raises(ConfigError):

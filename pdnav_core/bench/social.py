@@ -486,7 +486,7 @@ def pedestrian_contacts(people: np.ndarray) -> int:
 def planner_params(name: str) -> PlannerParams:
     """The planner of ``name``: pdnav's defaults, or (``no_social``) people as inflated obstacles only."""
     if name == "no_social":
-        return PlannerParams(social=SocialParams(amplitude=0.0, passing_amplitude=0.0))
+        return PlannerParams(social=SocialParams(amplitude=0.0, passing_amplitude=0.0, passing_amplitude_head_on=0.0))
     if name in ("pdnav", "pdnav_perfect"):
         return PlannerParams()
     raise ConfigError(f"unknown planner {name!r}; choose from {', '.join(PLANNERS)}")

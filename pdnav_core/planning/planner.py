@@ -14,7 +14,7 @@ import numpy as np
 from pdnav_core.errors import ConfigError, InputError
 from pdnav_core.planning.astar import astar, cost_to_go, segment_cost, shortcut, workspace
 from pdnav_core.planning.grid import OccupancyGrid
-from pdnav_core.planning.social import Person, SocialParams, mark_disk, add_person_cost
+from pdnav_core.planning.social import Person, SocialParams, add_person_cost, head_on_weight, mark_disk
 
 log = logging.getLogger(__name__)
 
@@ -162,8 +162,9 @@ class HumanAwarePlanner:
         lethal cores are exact. A person whose lethal core would contain the start keeps only their soft costs,
         so a robot that is already close can still move away; so does a walking person beyond the robot's reach
         within ``lethal_horizon_s`` (a person crossing a door 4 m ahead does not close it for the whole plan).
-        With ``goal_xy`` too, while anyone walks against the robot's way (start -> goal), those walking its way get
-        the passing cost on their left (``SocialParams.overtake_on_right``)."""
+        With ``goal_xy`` too, people walking against the robot's way (start -> goal) get the stronger head-on
+        passing cost (``SocialParams.passing_amplitude_head_on``), and while anyone walks against its way, those walking its way
+        get the passing cost on their left (``SocialParams.overtake_on_right``)."""
         res, origin = self.grid.resolution, self.grid.origin
         cost, lethal, coarse, fine = self._layers
         np.copyto(lethal, self.static_lethal)
@@ -174,14 +175,18 @@ class HumanAwarePlanner:
         core = sp.body_radius + self.params.robot_radius
         reach = sp.robot_speed * sp.lethal_horizon_s + core if sp.lethal_horizon_s > 0 else math.inf
         coarse.fill(0.0)
-        directed = sp.overtake_on_right and start_xy is not None and goal_xy is not None
+        directed = start_xy is not None and goal_xy is not None
         way = np.subtract(goal_xy, start_xy) if directed else np.zeros(2)
         way_len = max(float(np.hypot(*way)), 1e-9)
         along = [(q.vx * way[0] + q.vy * way[1]) / way_len for q in people]
-        oncoming = any(a < -sp.standing_speed for a in along)  # overtaking on the right only into traffic
+        # overtaking on the right only into traffic
+        oncoming = sp.overtake_on_right and any(a < -sp.standing_speed for a in along)
+        unit = (way[0] / way_len, way[1] / way_len)
         for person, a in zip(people, along):
             same_way = oncoming and a > sp.standing_speed
-            add_person_cost(coarse, origin, res * self.params.social_downsample, person, sp, start_xy, same_way)
+            head_on = head_on_weight(person, unit, sp) if directed else 0.0
+            add_person_cost(coarse, origin, res * self.params.social_downsample, person, sp, start_xy, same_way,
+                            head_on)
             if start_xy is not None:
                 d = math.hypot(person.x - start_xy[0], person.y - start_xy[1])
                 if d <= core or (d > reach and person.speed >= sp.standing_speed):

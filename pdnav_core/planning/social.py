@@ -20,7 +20,8 @@ instead of fleeing the whole segment; beyond the horizon the person is assumed t
 
 Passing side: a half Gaussian on the person's right (``w < 0``, like the ROS passing layer), lateral sigma
 ``passing_sigma``, tapered by ``1 - (w / passing_reach)^2`` to nothing at ``passing_reach`` (a person walking by
-farther away costs nothing), makes the robot overtake and meet people on their LEFT. Cells within
+farther away costs nothing), makes the robot overtake and meet people on their LEFT; its peak is higher for a
+person meeting the robot head-on (``passing_amplitude_head_on``). Cells within
 ``body_radius + robot_radius`` of the person's current position are lethal.
 
 Costs are extra metres per metre travelled; the planner adds them to the path length.
@@ -76,6 +77,12 @@ class SocialParams:
     side_ratio: float = 2.0 / 3.0  #: Kirby: s_side = side_ratio * s_front
     rear_ratio: float = 0.5  #: Kirby: s_rear = rear_ratio * s_front
     passing_amplitude: float = 12.0  #: peak extra cost of the half Gaussian on the person's right
+    passing_amplitude_head_on: float = 36.0
+    """The passing cost's peak for a person walking straight against the robot's way (start -> goal): where the
+    two must pick a side, the robot's is charged harder. It blends linearly in the cosine of the angle off
+    straight-against, from this at 0 to ``passing_amplitude`` at ``head_on_deg`` and beyond, so a noisy heading
+    moves the cost smoothly (chosen on `pdnav bench social` seeds 1-4, see README *Human-aware planning*)."""
+    head_on_deg: float = 60.0  #: a person heading within this of straight against the robot's way meets it head-on
     passing_sigma: float = 2.0  #: lateral sigma of the passing cost, to the person's right [m]
     passing_reach: float = 3.0  #: the passing cost tapers, ``1 - (w / reach)^2``, to 0 this far to the right [m]
     overtake_on_right: bool = True
@@ -101,6 +108,8 @@ class SocialParams:
         """Raise :class:`ConfigError` naming the first parameter out of its range."""
         checks = {
             "amplitude": self.amplitude >= 0, "passing_amplitude": self.passing_amplitude >= 0,
+            "passing_amplitude_head_on": self.passing_amplitude_head_on >= 0,
+            "head_on_deg": 0 <= self.head_on_deg <= 180,
             "sigma_min": self.sigma_min > 0, "sigma_max": self.sigma_max >= self.sigma_min,
             "side_ratio": self.side_ratio > 0, "rear_ratio": self.rear_ratio > 0,
             "passing_sigma": self.passing_sigma > 0, "passing_reach": self.passing_reach > 0,
@@ -207,12 +216,14 @@ def add_person_cost(
     params: SocialParams,
     robot_xy: tuple[float, float] | None = None,
     passing_left: bool = False,
+    head_on: float = 0.0,
 ) -> None:
     """Write ``person``'s human-aware cost into ``social`` (float64, rows y, cols x), keeping the max per cell.
 
     With ``robot_xy`` (and ``params.robot_speed > 0``) the prediction is time-aware: a cell is charged for where
     the person will be when the robot, driving straight at ``robot_speed``, could get there. ``passing_left``
-    puts the passing cost on the person's left instead of their right."""
+    puts the passing cost on the person's left instead of their right; ``head_on`` in [0, 1] (how straight the
+    person meets the robot, :func:`head_on_weight`) moves its peak towards ``passing_amplitude_head_on``."""
     speed = min(person.speed, params.max_speed)
     if speed < params.standing_speed:
         cos_h, sin_h, length = 1.0, 0.0, 0.0
@@ -223,7 +234,7 @@ def add_person_cost(
         length = speed * params.horizon_s
         s_front = min(max(params.sigma_speed_gain * speed, params.sigma_min), params.sigma_max)
         s_rear, s_side = params.rear_ratio * s_front, params.side_ratio * s_front
-        pass_amp = params.passing_amplitude
+        pass_amp = params.passing_amplitude + head_on * (params.passing_amplitude_head_on - params.passing_amplitude)
     peak = params.amplitude + pass_amp
     if peak <= params.cutoff:
         return
@@ -242,6 +253,17 @@ def add_person_cost(
         (length, params.horizon_s, params.horizon_min_weight, params.time_window_s, float(rx), float(ry), inv_speed),
         (-k * s_rear, length + k * s_front, -right, left),
     )
+
+
+def head_on_weight(person: Person, way: tuple[float, float], params: SocialParams) -> float:
+    """How straight ``person`` walks against the unit direction ``way``: 1 straight at it, falling linearly in the
+    cosine of the angle to 0 at ``params.head_on_deg`` off it; 0 for a standing person."""
+    speed = person.speed
+    if speed < params.standing_speed:
+        return 0.0
+    c = -(person.vx * way[0] + person.vy * way[1]) / speed
+    c0 = math.cos(math.radians(params.head_on_deg))
+    return min(max((c - c0) / (1.0 - c0), 0.0), 1.0) if c0 < 1.0 else float(c >= 1.0)
 
 
 def mark_disk(
