@@ -163,8 +163,8 @@ class HumanAwarePlanner:
         so a robot that is already close can still move away; so does a walking person beyond the robot's reach
         within ``lethal_horizon_s`` (a person crossing a door 4 m ahead does not close it for the whole plan).
         With ``goal_xy`` too, people walking against the robot's way (start -> goal) get the stronger head-on
-        passing cost (``SocialParams.passing_amplitude_head_on``), and while anyone walks against its way, those walking its way
-        get the passing cost on their left (``SocialParams.overtake_on_right``)."""
+        passing cost (``SocialParams.passing_amplitude_head_on``), and while anyone walks against its way, those
+        walking its way get the passing cost on their left (``SocialParams.overtake_on_right``)."""
         res, origin = self.grid.resolution, self.grid.origin
         cost, lethal, coarse, fine = self._layers
         np.copyto(lethal, self.static_lethal)
