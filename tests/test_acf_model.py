@@ -142,3 +142,6 @@ def test_detector_sha256_names_each_model_file(tmp_path) -> None:
     assert detector_sha256("default") == "+".join(shipped)
     with pytest.raises(FileNotFoundError):
         detector_sha256(str(tmp_path / "missing.npz"))
+    plus = tmp_path / "AcfCaltech+Detector.mat"  # one file, as load_detector reads it, not a pair
+    plus.write_bytes(b"three")
+    assert detector_sha256(str(plus)) == hashlib.sha256(b"three").hexdigest()

@@ -34,12 +34,22 @@ DETECTOR_NAMES = ("default", "large", "upsampled", "small")
 TRAIN_COMMAND = "pdnav train acf"
 
 
+def spec_models(spec: str | Path) -> list[str]:
+    """The model(s) a detector spec is made of, as :func:`load_model_any` names them: ``default`` is the shipped
+    ``large`` and ``small``, ``upsampled`` the ``large`` one, ``LARGE+SMALL`` the two (unless a file is named so,
+    as the toolbox's AcfCaltech+Detector.mat), anything else one model."""
+    text = str(spec)
+    if text in ("default", "upsampled"):
+        return ["large", "small"] if text == "default" else ["large"]
+    if "+" in text and not Path(text).exists():
+        return text.split("+", 1)
+    return [text]
+
+
 def detector_sha256(spec: str) -> str:
     """The sha256 of the model file(s) of ACF spec ``spec`` joined by ``+``: what ``default`` means changes when a
     shipped model is retrained or replaced, and this names the files themselves."""
-    text = str(spec)
-    names = {"default": ["large", "small"], "upsampled": ["large"]}.get(text) or text.split("+")
-    return "+".join(file_sha256(SHIPPED[n] if n in SHIPPED else Path(n)) for n in names)
+    return "+".join(file_sha256(SHIPPED[n] if n in SHIPPED else Path(n)) for n in spec_models(spec))
 
 
 class AcfDetector:
@@ -159,14 +169,11 @@ def load_detector(spec: str | Path = "default", fast: bool = True,
     or an ``AcfPairDetector``; both have ``detect(rgb)``, on ``threads`` threads per image."""
     from pdnav_core.acf.pair import AcfPairDetector
 
-    text = str(spec)
-    if text == "default":
-        return AcfPairDetector(load_model_any("large"), load_model_any("small"), fast=fast, threads=threads)
-    if text == "upsampled":
+    if str(spec) == "upsampled":
         from pdnav_core.eval.small_people import with_n_oct_up
 
         return AcfDetector(with_n_oct_up(load_model_any("large"), 1), fast=fast, threads=threads)
-    if "+" in text and not Path(text).exists():  # a pair, unless a file is named so (AcfCaltech+Detector.mat)
-        large, small = text.split("+", 1)
-        return AcfPairDetector(load_model_any(large), load_model_any(small), fast=fast, threads=threads)
+    models = spec_models(spec)
+    if len(models) == 2:  # the shipped pair, or a pair of files
+        return AcfPairDetector(load_model_any(models[0]), load_model_any(models[1]), fast=fast, threads=threads)
     return AcfDetector(load_model_any(spec), fast=fast, threads=threads)
